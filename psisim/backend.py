@@ -30,6 +30,15 @@ class Backend:
             return self._fft.c2c(array, axes=axes, forward=True, nthreads=self.threads, out=array)
         return self._fft.fft2(array, axes=axes)
 
+    def fft_in_place(self, array, axis: int):
+        """Forward 1-D FFT along ``axis``, unnormalised, written into ``array`` (which may be a
+        strided view: the transform of some lines of a larger array)."""
+        if self.name == "cpu":
+            self._fft.c2c(array, axes=(axis,), forward=True, nthreads=self.threads, out=array)
+        else:
+            array[...] = self._fft.fft(array, axis=axis)
+        return array
+
     def ifft2(self, array, axes=(-2, -1)):
         """Inverse 2-D FFT over the last two axes, normalised by 1/N like numpy's; it may
         overwrite its input."""

@@ -85,15 +85,14 @@ class FastPyramid(PyramidWFS):
             buffer = xp.empty((len(fields), *self.masks.shape), dtype=np.complex64)
             self._buffers[len(fields)] = buffer
         xp.multiply(focal[:, None, :, :], self.masks[None], out=buffer)
-        modulated = self.backend.fft2(buffer)[..., :n, :n]
+        # The 2-D FFT as rows then columns, the columns only for the n x n detector kept.
+        self.backend.fft_in_place(buffer, axis=3)
+        self.backend.fft_in_place(buffer[..., :n], axis=2)
         # |E|^2 summed over the modulation: square the (real, imaginary) pairs in place.
-        pairs = modulated.view(np.float32) if modulated.flags.c_contiguous else None
-        if pairs is None:
-            power = (modulated.real**2 + modulated.imag**2).sum(axis=1)
-        else:
-            xp.square(pairs, out=pairs)
-            summed = pairs.sum(axis=1)  # over the modulation, contiguous blocks
-            power = summed[..., 0::2] + summed[..., 1::2]
+        pairs = buffer.view(np.float32)[:, :, :n, : 2 * n]
+        xp.square(pairs, out=pairs)
+        summed = pairs.sum(axis=1)  # over the modulation
+        power = summed[..., 0::2] + summed[..., 1::2]
         return (power * self._scale).reshape(len(fields), n * n).astype(xp.float64)
 
 
