@@ -26,13 +26,13 @@ def command_parser(prog: str, description: str, version: str):
     return parser, commands
 
 
-def add_system_options(parser: argparse.ArgumentParser) -> None:
+def add_system_options(parser: argparse.ArgumentParser, default: str = "psi-red") -> None:
     """--system and --set; a --set key starting with 'scenario.' changes the scenario."""
     parser.add_argument(
         "--system",
-        default="psi-red",
+        default=default,
         metavar="NAME|PATH",
-        help="built-in system name or path of a TOML definition (default: psi-red)",
+        help=f"built-in system name or path of a TOML definition (default: {default})",
     )
     parser.add_argument(
         "--set",

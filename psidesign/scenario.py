@@ -1,7 +1,8 @@
 """Scenarios: the observing conditions and aberrations a system is simulated or budgeted in.
 
 A scenario is a TOML file (built-in under ``budgets/scenarios/``, or a user's own) with the run's
-``duration`` and ``seed``, the ``[atmosphere]`` (seeing at 500 nm, outer scale, frozen-flow wind of
+``duration`` and ``seed``, the optional ``exposure`` its frames are summed into for contrast
+curves (absent: the whole run as one exposure), the ``[atmosphere]`` (seeing at 500 nm, outer scale, frozen-flow wind of
 one layer, or ``[[atmosphere.layers]]`` with Cn^2 fractions), the ``[guide_star]`` magnitude in
 the WFS band, and the non-atmospheric ``[aberrations]``: primary segment pistons (a surface RMS on
 the primary, static or refreshed) and a power-law phase screen of given peak-to-valley.
@@ -80,6 +81,7 @@ class Scenario:
     atmosphere: Atmosphere
     guide_star: GuideStar
     aberrations: Aberrations = field(default_factory=Aberrations)
+    exposure: u.Quantity | None = None
 
 
 _SECTIONS = {"atmosphere": Atmosphere, "guide_star": GuideStar, "aberrations": Aberrations}
@@ -113,7 +115,7 @@ def _replace_layers(atmosphere: Atmosphere, layers) -> Atmosphere:
 
 
 def scenario_from_mapping(raw: dict, source: str) -> Scenario:
-    known = {"name", "description", "duration", "seed", *_SECTIONS}
+    known = {"name", "description", "duration", "seed", "exposure", *_SECTIONS}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise DesignError(
@@ -133,6 +135,9 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
         aberrations=build_section(
             Aberrations, raw.get("aberrations", {}), f"{source}: [aberrations]"
         ),
+        exposure=None
+        if raw.get("exposure") is None
+        else parse_value("time", raw["exposure"], f"{source}: exposure"),
     )
 
 

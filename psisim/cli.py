@@ -32,6 +32,7 @@ def _run(args: argparse.Namespace) -> int:
     from psidesign.system import load_system
     from psisim.calibration import CalibrationStore, default_store_path
     from psisim.config import simulation_config
+    from psisim.engine import engine_class
     from psisim.run import Run, command_line
 
     run = Run(args.out)
@@ -42,11 +43,11 @@ def _run(args: argparse.Namespace) -> int:
         system = load_system(args.system, system_overrides)
         scenario = scenario_for(system, args.scenario, scenario_overrides)
         config = simulation_config(system, scenario, args.duration, args.seed)
-        _engine_class(args.engine).check_memory(config)  # before anything is written or built
+        engine_class(args.engine).check_memory(config)  # before anything is written or built
         config = run.prepare(config, args.engine, command_line(), resume=False)
     store = CalibrationStore(args.calibration_dir or default_store_path())
     update, close = _progress_bar(None, "calibration")
-    engine = _engine_class(record_engine(run, args))(config, store, progress=update)
+    engine = engine_class(record_engine(run, args))(config, store, progress=update)
     close()
     update, close = _progress_bar(config.steps, f"{config.system} {config.scenario}")
     try:
@@ -58,16 +59,6 @@ def _run(args: argparse.Namespace) -> int:
         f"({record['wall_time_s']:.1f} s wall time)"
     )
     return 0
-
-
-def _engine_class(name: str):
-    if name == "reference":
-        from psisim.reference import ReferenceEngine
-
-        return ReferenceEngine
-    from psisim.fast import FastEngine
-
-    return FastEngine
 
 
 def record_engine(run, args) -> str:
@@ -134,6 +125,132 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_label(images) -> str:
+    config = images.config
+    return (
+        f"{config.system} {config.scenario}, pistons {config.segment_piston_rms * 1e9:g} nm"
+    )
+
+
+def _contrast(args: argparse.Namespace) -> int:
+    import json
+
+    from psisim.exposures import contrast_of_run
+
+    curve, exposures, images = contrast_of_run(args.run_dir, args.exposure)
+    if args.plot:
+        from psisim.figures import plot_contrast
+
+        plot_contrast({_run_label(images): curve}, args.plot, title=str(images.folder))
+    document = curve.to_dict()
+    if args.format == "json":
+        print(json.dumps(document, indent=2))
+        return 0
+    columns = [key for key, value in document.items() if isinstance(value, list)]
+    rows = zip(*(document[key] for key in columns), strict=True)
+    if args.format == "csv":
+        print(",".join(columns))
+        for row in rows:
+            print(",".join(f"{value:.6g}" for value in row))
+        return 0
+    print(
+        f"{images.folder}: {curve.n_exposures} exposures of {curve.exposure_s:g} s "
+        f"({exposures.unused_planes} planes left over); 5-sigma student-t raw contrast"
+    )
+    print(f"{'sep [l/D]':>10} {'sep [as]':>9} {'median':>10} {'p16':>10} {'p84':>10}")
+    for row in rows:
+        print(f"{row[0]:10.2f} {row[1]:9.4f} {row[2]:10.3e} {row[3]:10.3e} {row[4]:10.3e}")
+    return 0
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from psisim.exposures import contrast_of_run
+    from psisim.figures import plot_contrast, plot_snapshot, plot_telemetry
+
+    curves, first = {}, None
+    for folder in args.run_dirs:
+        curve, _, images = contrast_of_run(folder, args.exposure)
+        curves[_run_label(images)] = curve
+        first = first or images
+    out = Path(args.out) if args.out else first.folder / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    title = _run_label(first)
+    paths = [
+        plot_snapshot(first.folder, out / "snapshot.png", title),
+        plot_telemetry(first.folder, out / "telemetry.png", title),
+        plot_contrast(dict(list(curves.items())[:1]), out / "contrast.png", title),
+    ]
+    if len(curves) > 1:
+        paths.append(
+            plot_contrast(
+                curves,
+                out / "contrast_comparison.png",
+                "relative contrast",
+                normalise_at=args.normalise_at,
+            )
+        )
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _number_list(text: str, option: str) -> list[float]:
+    try:
+        return [float(item) for item in text.split(",") if item.strip()]
+    except ValueError:
+        raise DesignError(f"{option} {text}: expected numbers separated by commas") from None
+
+
+def _tune_piston(args: argparse.Namespace) -> int:
+    import json
+
+    from psidesign.definitions import split_overrides
+    from psidesign.scenario import scenario_for
+    from psidesign.system import load_system
+    from psisim.calibration import CalibrationStore, default_store_path
+    from psisim.config import simulation_config
+    from psisim.piston_tuning import best_point, read_reference_curve, tune_piston
+
+    reference = read_reference_curve(args.reference)
+    grid = _number_list(args.grid, "--grid")
+    limits = _number_list(args.range, "--range") if args.range else [None, None]
+    if len(limits) != 2:
+        raise DesignError(f"--range {args.range}: expected two separations, as 2,10")
+    system_overrides, scenario_overrides = split_overrides(args.overrides)
+    system = load_system(args.system, system_overrides)
+    scenario_for(system, args.scenario, scenario_overrides)  # refuse a bad scenario now
+
+    def make_config(piston_nm: float):
+        piston = f"aberrations.segment_piston_rms_on_primary={piston_nm:g} nm"
+        scenario = scenario_for(system, args.scenario, [*scenario_overrides, piston])
+        return simulation_config(system, scenario, args.duration, args.seed)
+
+    store = CalibrationStore(args.calibration_dir or default_store_path())
+    points = tune_piston(
+        make_config, reference, grid, args.out, store, args.exposure, tuple(limits)
+    )
+    best = best_point(points)
+    if args.format == "json":
+        document = {
+            "best_piston_nm": best.piston_nm,
+            "best_misfit_dex": best.misfit,
+            "grid_nm": [point.piston_nm for point in points],
+            "misfit_dex": [point.misfit for point in points],
+            "runs": [str(point.folder) for point in points],
+        }
+        print(json.dumps(document, indent=2))
+        return 0
+    print(f"segment piston RMS (surface on the primary) against {reference.source}:")
+    print(f"{'piston [nm]':>12} {'misfit [dex RMS]':>17}  run")
+    for point in points:
+        mark = "  <- best" if point is best else ""
+        print(f"{point.piston_nm:12g} {point.misfit:17.4f}  {point.folder}{mark}")
+    print(f"best: {best.piston_nm:g} nm, misfit {best.misfit:.4f} dex RMS")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser, commands = command_parser(
         "psisim", "End-to-end AO simulation of PSI-Red and Keck II.", __version__
@@ -171,6 +288,65 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--format", choices=("table", "json"), default="table")
     bench.set_defaults(run=_bench)
+
+    exposure_help = "exposure [s] (default: the scenario's, else the whole run)"
+    contrast = commands.add_parser(
+        "contrast", help="student-t raw contrast curves of a run's exposures, and their median"
+    )
+    contrast.add_argument("run_dir", metavar="RUN_DIR")
+    contrast.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
+    contrast.add_argument("--format", choices=("table", "json", "csv"), default="table")
+    contrast.add_argument("--plot", metavar="FILE", help="also draw the curves into a PNG")
+    contrast.set_defaults(run=_contrast)
+
+    figures = commands.add_parser(
+        "figures", help="PNG figures of a run (snapshot, telemetry, contrast; comparison)"
+    )
+    figures.add_argument(
+        "run_dirs",
+        nargs="+",
+        metavar="RUN_DIR",
+        help="one run, or several whose contrast curves are compared (relative to the first)",
+    )
+    figures.add_argument("--out", metavar="DIR", help="default: RUN_DIR/figures of the first")
+    figures.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
+    figures.add_argument(
+        "--normalise-at",
+        type=float,
+        default=2.0,
+        metavar="LAMBDA_D",
+        help="separation where the comparison is normalised to the first run (default 2)",
+    )
+    figures.set_defaults(run=_figures)
+
+    tune = commands.add_parser(
+        "tune-piston",
+        help="the segment piston RMS whose median contrast best matches a reference curve",
+    )
+    add_system_options(tune, default="keck2")
+    tune.add_argument(
+        "--reference",
+        required=True,
+        metavar="CURVE.csv",
+        help="columns separation_lambda_d or separation_arcsec, and contrast",
+    )
+    tune.add_argument(
+        "--grid",
+        default="60,80,100,120,140,160,180",
+        metavar="NM,NM,...",
+        help="piston RMS values, surface on the primary [nm] (default 60 to 180 by 20)",
+    )
+    tune.add_argument(
+        "--range", metavar="MIN,MAX", help="separations compared [lambda/D] (default: all)"
+    )
+    tune.add_argument("--scenario", metavar="NAME|PATH", help="default: the system's own")
+    tune.add_argument("--duration", type=float, metavar="SECONDS", help="override the scenario's")
+    tune.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
+    tune.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
+    tune.add_argument("--out", default="piston-tuning", metavar="DIR", help="runs go here")
+    tune.add_argument("--calibration-dir", metavar="DIR", help="calibration store")
+    tune.add_argument("--format", choices=("table", "json"), default="table")
+    tune.set_defaults(run=_tune_piston)
     return parser
 
 

@@ -64,6 +64,7 @@ class SimulationConfig:
     focal_sampling: float
     focal_field_lambda_d: float
     checkpoint_interval: float  # s
+    exposure: float | None = None  # s, of the exposures contrast curves are computed on
 
     @property
     def steps(self) -> int:
@@ -220,6 +221,7 @@ def simulation_config(
         focal_sampling=simulation.focal_sampling,
         focal_field_lambda_d=simulation.focal_field_lambda_d or 0.6 * dm.actuators_across,
         checkpoint_interval=float(simulation.checkpoint_interval.to_value(u.s)),
+        exposure=_seconds(scenario.exposure),
     )
 
 

@@ -48,6 +48,19 @@ def _untimed(stage: str):
     yield
 
 
+def engine_class(name: str):
+    """The engine called ``name``: ``fast`` (`psisim.fast.FastEngine`) or ``reference``."""
+    if name == "reference":
+        from psisim.reference import ReferenceEngine
+
+        return ReferenceEngine
+    if name == "fast":
+        from psisim.fast import FastEngine
+
+        return FastEngine
+    raise ValueError(f"unknown engine {name!r}")
+
+
 class Engine:
     """Base of the simulation engines.
 
@@ -199,6 +212,7 @@ class Engine:
             "strehl": float(np.max(psf)),
             "wfe_nm": wfe * 1e9,
             "slopes_rms": float(np.sqrt(np.mean(slopes**2))),
+            "slopes": slopes,
             "psf": psf,
             "coronagraph": coronagraphic,
         }

@@ -63,8 +63,7 @@ class PyramidWFS:
         in each of the four pupil images A, B, C, D; shape (4, n)."""
         n, size = self.output_grid.shape[0], self.config.pupil_px
         half = (size - 1) / 2
-        y, x = np.mgrid[:size, :size]
-        inside = np.hypot(x - half, y - half) <= size / 2
+        inside = self._valid_subapertures()
         index = np.arange(self.output_grid.size).reshape(self.output_grid.shape)
         indices = []
         for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
@@ -79,6 +78,21 @@ class PyramidWFS:
         intensity times the pixel area)."""
         frames = self.optics.forward(wavefront)
         return sum(np.asarray(frame.power) for frame in frames) / len(frames)
+
+    def slope_maps(self, slopes: np.ndarray) -> np.ndarray:
+        """The x and y slopes as pupil maps, shape (2, pupil_px, pupil_px), NaN outside the valid
+        sub-apertures."""
+        inside = self._valid_subapertures()
+        maps = np.full((2, *inside.shape), np.nan)
+        maps[:, inside] = np.asarray(slopes).reshape(2, -1)
+        return maps
+
+    def _valid_subapertures(self) -> np.ndarray:
+        """The circle of ``pupil_px`` diameter cut out of each pupil image, (pupil_px, pupil_px)."""
+        size = self.config.pupil_px
+        half = (size - 1) / 2
+        y, x = np.mgrid[:size, :size]
+        return np.hypot(x - half, y - half) <= size / 2
 
     def _pupil_intensities(self, image: np.ndarray) -> np.ndarray:
         """The intensities of the valid sub-apertures in the four pupil images, shape (4, n)."""

@@ -8,6 +8,8 @@ The folder holds
 - ``psf.fits`` and ``coronagraph.fits``: one plane per simulated second (the sum of that second's
   frames; a last, shorter plane when the duration is not a whole number of seconds), in units of
   the peak of the unaberrated PSF per frame, with the unaberrated PSF in an extension;
+- ``snapshot.fits``: the last frame as it was (coronagraphic image, PSF, and the measured x and y
+  slopes as pupil maps);
 - ``checkpoint.pkl``: the state at the last checkpoint, removed once the run is complete.
 
 Every file is written atomically, so a run killed at any moment leaves either the previous or the
@@ -61,10 +63,12 @@ class Accumulator:
         self._psf = np.zeros(shape)
         self._coronagraph = np.zeros(shape)
         self._steps = 0
+        self.last = None  # the last frame's images and slopes
 
     def add(self, frame: dict) -> None:
         for column in TELEMETRY_COLUMNS:
             self.telemetry[column].append(frame[column])
+        self.last = {key: frame[key] for key in ("time_s", "psf", "coronagraph", "slopes")}
         self._psf += np.asarray(frame["psf"]).reshape(self._psf.shape)
         self._coronagraph += np.asarray(frame["coronagraph"]).reshape(self._psf.shape)
         self._steps += 1
@@ -102,6 +106,28 @@ def _image_header(config: SimulationConfig, camera, kind: str) -> fits.Header:
     for name, version in software_versions().items():
         header[f"HIERARCH VERSION {name.upper()}"] = version
     return header
+
+
+def _write_snapshot(path: Path, last: dict, config, camera, slope_maps) -> None:
+    """The last frame: coronagraphic image (primary), PSF and slope maps (extensions)."""
+    shape = camera.shape
+    header = _image_header(config, camera, "instantaneous coronagraphic image")
+    header["TIME"] = (last["time_s"], "time of the frame since the start [s]")
+    slopes_header = fits.Header()
+    slopes_header["OBJECT"] = ("x and y slopes (planes 0, 1)", "NaN outside the valid pupil")
+    slopes_header["TIME"] = header["TIME"]
+    hdus = fits.HDUList(
+        [
+            fits.PrimaryHDU(np.asarray(last["coronagraph"]).reshape(shape), header),
+            fits.ImageHDU(
+                np.asarray(last["psf"]).reshape(shape),
+                _image_header(config, camera, "instantaneous PSF"),
+                name="PSF",
+            ),
+            fits.ImageHDU(slope_maps(last["slopes"]), slopes_header, name="SLOPES"),
+        ]
+    )
+    write_atomically(path, lambda tmp: hdus.writeto(tmp, output_verify="exception", overwrite=True))
 
 
 def _write_cube(path: Path, planes, plane_steps, unaberrated, config, camera, kind) -> None:
@@ -254,7 +280,30 @@ class Run:
             camera,
             "coronagraphic image",
         )
+        _write_snapshot(
+            self.folder / "snapshot.fits", accumulator.last, config, camera, engine.wfs.slope_maps
+        )
 
 
 def command_line() -> list[str]:
     return [Path(sys.argv[0]).name, *sys.argv[1:]]
+
+
+def simulate(config: SimulationConfig, folder, store, engine_name: str = "fast", progress=None):
+    """Make sure ``folder`` holds the complete run of ``config``: a complete run of the same
+    configuration is reused, an interrupted one resumed, a missing one started. Returns the run
+    record. A folder holding a run of another configuration is refused."""
+    from psisim.engine import engine_class
+
+    run = Run(folder)
+    record = run.record
+    if record is not None and record.get("config_hash") != config.config_hash:
+        raise DesignError(f"{run.folder}: holds a run of another configuration")
+    if record is not None and record["status"] == "complete":
+        return record
+    resume = record is not None
+    if not resume:
+        engine_class(engine_name).check_memory(config)
+    config = run.prepare(None if resume else config, engine_name, command_line(), resume=resume)
+    engine = engine_class(run.record["engine"])(config, store)
+    return run.execute(engine, progress=progress)
