@@ -1,11 +1,12 @@
 """Scenarios: the observing conditions and aberrations a system is simulated or budgeted in.
 
 A scenario is a TOML file (built-in under ``budgets/scenarios/``, or a user's own) with the run's
-``duration`` and ``seed``, the optional ``exposure`` its frames are summed into for contrast
-curves (absent: the whole run as one exposure), the ``[atmosphere]`` (seeing at 500 nm, outer scale, frozen-flow wind of
-one layer, or ``[[atmosphere.layers]]`` with Cn^2 fractions), the ``[guide_star]`` magnitude in
-the WFS band, and the non-atmospheric ``[aberrations]``: primary segment pistons (a surface RMS on
-the primary, static or refreshed) and a power-law phase screen of given peak-to-valley.
+``duration`` and ``seed``, the optional ``exposure`` its frames are summed into for contrast curves
+(absent: the whole run as one exposure), the ``[atmosphere]`` (seeing at 500 nm, outer scale,
+frozen-flow wind of one layer, or ``[[atmosphere.layers]]`` with Cn^2 fractions), the
+``[guide_star]`` magnitude in the WFS band, and the non-atmospheric ``[aberrations]``: primary
+segment pistons (a surface RMS on the primary, static or refreshed) and a power-law phase screen of
+given peak-to-valley.
 """
 
 from __future__ import annotations

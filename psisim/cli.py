@@ -127,9 +127,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _run_label(images) -> str:
     config = images.config
-    return (
-        f"{config.system} {config.scenario}, pistons {config.segment_piston_rms * 1e9:g} nm"
-    )
+    return f"{config.system} {config.scenario}, pistons {config.segment_piston_rms * 1e9:g} nm"
 
 
 def _contrast(args: argparse.Namespace) -> int:

@@ -1,5 +1,6 @@
-"""Raw contrast curves with the small-sample (student-t) correction of Mawet et al. 2014 (ApJ 792,
-97), computed as VIP-HCI's ``contrast_curve`` does for one frame (the paper's pipeline, section 3.2).
+"""Raw contrast curves with the small-sample (student-t) correction of Mawet et al. 2014 (ApJ
+792, 97), computed as VIP-HCI's ``contrast_curve`` does for one frame (the paper's pipeline,
+section 3.2).
 
 At a separation r (pixels), n = floor(2 pi r / FWHM) apertures of diameter FWHM are placed on the
 circle, one FWHM of arc apart, starting on the +x axis (VIP's ``noise_per_annulus``). Their fluxes
@@ -7,15 +8,15 @@ have a standard deviation s (VIP: ``np.std``, ddof = 0). The 5-sigma-equivalent 
 
     tau = s * t.ppf(norm.cdf(5), n - 1) * sqrt(1 + 1/n)
 
-(Mawet et al. 2014, eq. 9-10), and the raw contrast is tau over the stellar flux in the same aperture
-on the unaberrated, off-axis PSF. The mean residual level is not added (a companion adds to the
-halo; VIP 2.x also sets it to zero). No smoothing and no throughput correction: VIP smooths the
+(Mawet et al. 2014, eq. 9-10), and the raw contrast is tau over the stellar flux in the same
+aperture on the unaberrated, off-axis PSF. The mean residual level is not added (a companion adds to
+the halo; VIP 2.x also sets it to zero). No smoothing and no throughput correction: VIP smooths the
 noise with a Savitzky-Golay filter by default (``smooth=True``) and divides by the algorithm
 throughput measured with injected companions; the comparison in the tests turns smoothing off and
 divides VIP's throughput back out.
 
 Apertures are summed with the fraction of each pixel inside the circle, from 16 x 16 sub-pixels
-(photutils, which VIP uses, computes the exact overlap; they agree to a few 1e-3 at 1 px radius).
+(photutils, which VIP uses, computes the exact overlap; they agree within 1% at 1 px radius).
 Images follow HCIPy's and VIP's centring: the star on pixel (ny // 2, nx // 2).
 """
 

@@ -59,8 +59,11 @@ class RunImages:
 
     @property
     def pixel_arcsec(self) -> float:
-        return self.pixel_lambda_d * self.config.science_wavelength / self.config.diameter * (
-            RADIAN_ARCSEC
+        return (
+            self.pixel_lambda_d
+            * self.config.science_wavelength
+            / self.config.diameter
+            * (RADIAN_ARCSEC)
         )
 
     @property
@@ -136,8 +139,7 @@ def sum_exposures(images: RunImages, exposure_s: float | None = None) -> Exposur
     per_exposure = exposure_s / plane_s
     if abs(per_exposure - round(per_exposure)) > 1e-6 * per_exposure:
         raise DesignError(
-            f"--exposure {exposure_s:g} s: must be a whole number of the run's "
-            f"{plane_s:g} s planes"
+            f"--exposure {exposure_s:g} s: must be a whole number of the run's {plane_s:g} s planes"
         )
     per_exposure = round(per_exposure)
     count = len(frames) // per_exposure

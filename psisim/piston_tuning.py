@@ -69,9 +69,7 @@ def read_reference_curve(path) -> ReferenceCurve:
     return ReferenceCurve(x, y, separation.removeprefix("separation_"), str(path))
 
 
-def misfit(
-    curve: MedianContrast, reference: ReferenceCurve, range_lambda_d=(None, None)
-) -> float:
+def misfit(curve: MedianContrast, reference: ReferenceCurve, range_lambda_d=(None, None)) -> float:
     """RMS of log10(simulated median / reference) over the separations both cover, within
     ``range_lambda_d`` (either end None: open)."""
     simulated = (

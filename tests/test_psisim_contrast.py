@@ -29,9 +29,7 @@ SMALL_ARGS = [arg for item in SMALL for arg in ("--set", item)]
 def _config(overrides=(), duration=4.0, seed=None):
     system_overrides, scenario_overrides = split_overrides([*SMALL, *overrides])
     system = load_system("keck2", system_overrides)
-    return simulation_config(
-        system, scenario_for(system, None, scenario_overrides), duration, seed
-    )
+    return simulation_config(system, scenario_for(system, None, scenario_overrides), duration, seed)
 
 
 @pytest.fixture(scope="module")
