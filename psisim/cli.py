@@ -58,6 +58,13 @@ def _run(args: argparse.Namespace) -> int:
         f"{args.out}: {config.steps} steps of {config.system} in {config.scenario} "
         f"({record['wall_time_s']:.1f} s wall time)"
     )
+    loop = record["loop"]
+    if loop["diverged"]:
+        print(
+            f"psisim: warning: the loop diverged: residual WFE {loop['wfe_nm_best_tenth']:.0f} nm "
+            f"at best, {loop['wfe_nm_last_tenth']:.0f} nm in the last tenth of the run",
+            file=sys.stderr,
+        )
     return 0
 
 

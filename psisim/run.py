@@ -2,7 +2,8 @@
 
 The folder holds
 - ``run.json``: the resolved configuration, its hash, the seed, software versions, wall time and
-  status (``interrupted`` until the run has written all its products, then ``complete``);
+  status (``interrupted`` until the run has written all its products, then ``complete``), and the
+  loop's health (`loop_health`: whether the residual diverged);
 - ``telemetry.ecsv``: one row per step (``time_s``, ``strehl`` at the science wavelength,
   ``wfe_nm`` residual RMS in the pupil, ``slopes_rms``);
 - ``psf.fits`` and ``coronagraph.fits``: one plane per simulated second (the sum of that second's
@@ -155,6 +156,22 @@ def _write_cube(path: Path, planes, plane_steps, unaberrated, config, camera, ki
     write_atomically(path, lambda tmp: hdus.writeto(tmp, output_verify="exception", overwrite=True))
 
 
+def loop_health(wfe_nm) -> dict:
+    """Mean residual WFE [nm] of the first, the best and the last tenth of a run, and whether the
+    loop diverged: its last tenth more than twice its best. A converged loop holds its residual
+    (the first tenth, with the convergence, is the worst); one whose residual keeps growing is
+    integrating modes it cannot sense, and its images are not a prediction of anything."""
+    wfe = np.asarray(wfe_nm, dtype=float)
+    window = max(1, len(wfe) // 10)
+    means = [float(np.mean(wfe[i : i + window])) for i in range(0, len(wfe) - window + 1, window)]
+    return {
+        "wfe_nm_first_tenth": means[0],
+        "wfe_nm_best_tenth": min(means),
+        "wfe_nm_last_tenth": means[-1],
+        "diverged": means[-1] > 2 * min(means),
+    }
+
+
 class Run:
     """A run folder and the loop that fills it."""
 
@@ -229,6 +246,7 @@ class Run:
         accumulator.close_plane()
         self._write_products(engine, accumulator)
         record.update(
+            loop=loop_health(accumulator.telemetry["wfe_nm"]),
             status="complete",
             wall_time_s=wall_before + time.perf_counter() - wall_start,
             finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

@@ -20,7 +20,7 @@ from psisim.calibration import CalibrationStore
 from psisim.config import simulation_config
 from psisim.contrast import aperture_flux, contrast_curve, star_position
 from psisim.exposures import read_run_images, sum_exposures
-from psisim.run import simulate
+from psisim.run import loop_health, simulate
 
 SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
 SMALL_ARGS = [arg for item in SMALL for arg in ("--set", item)]
@@ -246,3 +246,14 @@ def test_tune_piston_refuses_a_malformed_curve(tmp_path, run_cli, text, message)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "tuning").exists()
+
+
+def test_loop_health_flags_a_growing_residual_and_not_a_converged_one(run_dir):
+    converged = np.concatenate([np.linspace(900, 150, 50), 150 + 5 * np.sin(np.arange(950))])
+    assert not loop_health(converged)["diverged"]
+    growing = np.concatenate([np.linspace(900, 450, 10), np.linspace(450, 11000, 1990)])
+    health = loop_health(growing)
+    assert health["diverged"] and health["wfe_nm_best_tenth"] < 1000
+    assert health["wfe_nm_last_tenth"] > 10000
+    record = json.loads((run_dir / "run.json").read_text())
+    assert record["loop"]["diverged"] is False  # the small test configuration is stable
