@@ -134,7 +134,19 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _run_label(images) -> str:
     config = images.config
-    return f"{config.system} {config.scenario}, pistons {config.segment_piston_rms * 1e9:g} nm"
+    return (
+        f"{images.folder.name}: {config.system} {config.scenario}, "
+        f"pistons {config.segment_piston_rms * 1e9:g} nm"
+    )
+
+
+def _warn_if_diverged(images) -> None:
+    if images.loop_diverged:
+        print(
+            f"psisim: warning: the loop of {images.folder} diverged; its contrast is not a "
+            "prediction",
+            file=sys.stderr,
+        )
 
 
 def _contrast(args: argparse.Namespace) -> int:
@@ -143,6 +155,7 @@ def _contrast(args: argparse.Namespace) -> int:
     from psisim.exposures import contrast_of_run
 
     curve, exposures, images = contrast_of_run(args.run_dir, args.exposure)
+    _warn_if_diverged(images)
     if args.plot:
         from psisim.figures import plot_contrast
 
@@ -177,6 +190,7 @@ def _figures(args: argparse.Namespace) -> int:
     curves, first = {}, None
     for folder in args.run_dirs:
         curve, _, images = contrast_of_run(folder, args.exposure)
+        _warn_if_diverged(images)
         curves[_run_label(images)] = curve
         first = first or images
     out = Path(args.out) if args.out else first.folder / "figures"

@@ -37,6 +37,7 @@ class RunImages:
     ----------
     folder : Path
     config : SimulationConfig
+    record : the run's run.json
     coronagraph, psf : (P, ny, nx) per-plane sums, in units of the unaberrated PSF peak per frame
     plane_frames : (P,) frames in each plane
     off_axis_psf : (ny, nx) the unaberrated PSF through the Lyot stop, one frame
@@ -46,6 +47,7 @@ class RunImages:
 
     folder: Path
     config: SimulationConfig
+    record: dict
     coronagraph: np.ndarray
     psf: np.ndarray
     plane_frames: np.ndarray
@@ -65,6 +67,11 @@ class RunImages:
             / self.config.diameter
             * (RADIAN_ARCSEC)
         )
+
+    @property
+    def loop_diverged(self) -> bool:
+        """Whether the run recorded a diverging loop (`psisim.run.loop_health`)."""
+        return bool(self.record.get("loop", {}).get("diverged", False))
 
     @property
     def frame_s(self) -> float:
@@ -101,6 +108,7 @@ def read_run_images(folder) -> RunImages:
     return RunImages(
         folder,
         config,
+        record,
         cubes["coronagraph"],
         cubes["psf"],
         plane_frames,

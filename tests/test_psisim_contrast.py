@@ -257,3 +257,17 @@ def test_loop_health_flags_a_growing_residual_and_not_a_converged_one(run_dir):
     assert health["wfe_nm_last_tenth"] > 10000
     record = json.loads((run_dir / "run.json").read_text())
     assert record["loop"]["diverged"] is False  # the small test configuration is stable
+
+
+def test_contrast_of_a_diverged_run_says_so(run_dir, tmp_path, run_cli):
+    import shutil
+
+    copy = tmp_path / "diverged"
+    shutil.copytree(run_dir, copy)
+    record = json.loads((copy / "run.json").read_text())
+    record["loop"]["diverged"] = True
+    (copy / "run.json").write_text(json.dumps(record))
+    result = run_cli("psisim", "contrast", str(copy), "--format", "json")
+    assert result.returncode == 0 and "diverged" in result.stderr
+    quiet = run_cli("psisim", "contrast", str(run_dir), "--format", "json")
+    assert "diverged" not in quiet.stderr
