@@ -26,8 +26,6 @@ from psisim.config import SimulationConfig, config_from_dict
 from psisim.contrast import MedianContrast, median_contrast
 from psisim.run import RUN_FILE
 
-RADIAN_ARCSEC = 180 / math.pi * 3600
-
 
 @dataclass(frozen=True)
 class RunImages:
@@ -61,12 +59,7 @@ class RunImages:
 
     @property
     def pixel_arcsec(self) -> float:
-        return (
-            self.pixel_lambda_d
-            * self.config.science_wavelength
-            / self.config.diameter
-            * (RADIAN_ARCSEC)
-        )
+        return float(self.headers["coronagraph"]["PIXMAS"]) / 1000  # as the run wrote it
 
     @property
     def loop_diverged(self) -> bool:
@@ -151,10 +144,6 @@ def sum_exposures(images: RunImages, exposure_s: float | None = None) -> Exposur
         )
     per_exposure = round(per_exposure)
     count = len(frames) // per_exposure
-    if count == 0:  # the run is one plane short of whole planes (a shorter last plane)
-        raise DesignError(
-            f"--exposure {exposure_s:g} s: the run's planes ({len(frames)}) do not fill it"
-        )
 
     def grouped(cube):
         used = cube[: count * per_exposure]
@@ -201,13 +190,12 @@ def write_exposures(images: RunImages, exposures: Exposures) -> list[Path]:
     return paths
 
 
-def contrast_of_run(folder, exposure_s: float | None = None, write: bool = True):
-    """The exposures of a run and their median contrast curve: (MedianContrast, Exposures,
-    RunImages); with ``write``, the exposure cubes are written too."""
+def contrast_of_run(folder, exposure_s: float | None = None):
+    """The exposures of a run (written as cubes) and their median contrast curve:
+    (MedianContrast, Exposures, RunImages)."""
     images = read_run_images(folder)
     exposures = sum_exposures(images, exposure_s)
-    if write:
-        write_exposures(images, exposures)
+    write_exposures(images, exposures)
     curve: MedianContrast = median_contrast(
         exposures.coronagraph,
         images.off_axis_psf,
