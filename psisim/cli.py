@@ -44,6 +44,8 @@ def _run(args: argparse.Namespace) -> int:
         scenario = scenario_for(system, args.scenario, scenario_overrides)
         config = simulation_config(system, scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
+        if config.sampling_warning:
+            print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
         config = run.prepare(config, args.engine, command_line(), resume=False)
     store = CalibrationStore(args.calibration_dir or default_store_path())
     update, close = _progress_bar(None, "calibration")

@@ -27,6 +27,9 @@ from psidesign.system import System
 #: Version of the engines' physics; part of every calibration key.
 ENGINE_VERSION = 1
 
+#: Fewest WFS pixels per actuator at which the simulated loop was measured to stay closed.
+STABLE_PIXELS_PER_ACTUATOR = 1.8
+
 
 @dataclass(frozen=True)
 class SimulationConfig:
@@ -79,6 +82,27 @@ class SimulationConfig:
         slopes = 2 * math.pi / 4 * self.pupil_px**2
         actuators = math.pi / 4 * self.actuators_across**2 * 1.2
         return slopes, actuators
+
+    @property
+    def pixels_per_actuator(self) -> float:
+        """WFS (and pupil-grid) pixels per actuator pitch across the pupil."""
+        return self.pupil_px / self.actuators_across
+
+    @property
+    def sampling_warning(self) -> str | None:
+        """Why the closed loop is likely to diverge at this sampling, or None.
+
+        Measured (README, "Known problem"; 5 s runs of 40 actuators): 1.3 and 1.63 pixels per
+        actuator diverge, 1.9 (Keck II) and 2.0 hold; `STABLE_PIXELS_PER_ACTUATOR` lies between.
+        """
+        if self.pixels_per_actuator >= STABLE_PIXELS_PER_ACTUATOR:
+            return None
+        return (
+            f"{self.pupil_px} px pupils for {self.actuators_across} actuators is "
+            f"{self.pixels_per_actuator:.2f} pixels per actuator; loops below "
+            f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge within seconds "
+            "(README, Known problem)"
+        )
 
     @property
     def steps_per_second(self) -> int:

@@ -221,3 +221,20 @@ def test_resume_needs_an_interrupted_run_and_out_must_be_new(tmp_path, store):
     assert again.returncode == 2 and "already holds a run" in again.stderr
     done = _psisim("run", "--out", str(out), "--resume")
     assert done.returncode == 2 and "already complete" in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("system", "overrides", "warns"),
+    [
+        ("psi-red", [], True),  # the paper's 156 px for 120 actuators: 1.3 px per actuator
+        ("keck2", [], False),  # 40 px for 21 actuators: 1.9, stable on sky and here
+        ("keck2", ["wfs.pupil_px=32"], True),
+    ],
+)
+def test_undersampled_wfs_configurations_are_flagged(system, overrides, warns):
+    loaded = load_system(system, overrides)
+    config = simulation_config(loaded, scenario_for(loaded, None, []), 1.0)
+    warning = config.sampling_warning
+    assert (warning is not None) == warns
+    if warns:
+        assert f"{config.pixels_per_actuator:.2f} pixels per actuator" in warning
