@@ -95,6 +95,11 @@ def _need(system: System, *parts: str) -> None:
             raise DesignError(f"{system.source}: an error budget needs [wfs] {key}")
 
 
+def marechal_strehl(wfe_nm: float, wavelength_nm: float) -> float:
+    """The extended Marechal approximation, exp(-(2 pi sigma / lambda)^2)."""
+    return math.exp(-((2 * math.pi * wfe_nm / wavelength_nm) ** 2))
+
+
 def _nm(variance_rad2_500: float) -> float:
     """RMS wavefront error in nm from a phase variance in rad^2 at 500 nm."""
     return math.sqrt(variance_rad2_500) * 500.0 / (2 * math.pi)
@@ -210,9 +215,7 @@ def compute_budget(
     total = math.sqrt(sum(term.wfe_nm**2 for term in terms))
     wavelengths = budget.strehl_wavelengths or (wfs.wavelength, system.science.wavelength)
     strehl = {
-        round(float(w.to_value(u.um)), 6): math.exp(
-            -((2 * math.pi * total / w.to_value(u.nm)) ** 2)
-        )
+        round(float(w.to_value(u.um)), 6): marechal_strehl(total, w.to_value(u.nm))
         for w in wavelengths
     }
 

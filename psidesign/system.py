@@ -221,7 +221,7 @@ _SECTIONS: dict[str, type] = {
 _REQUIRED_SECTIONS = ("telescope",)
 _PACKAGE = "psidesign.budgets"
 _LIBRARIES = ("coatings",)  # files in budgets/ that are not system definitions
-_TOP_LEVEL = ("name", "description", "default_scenario")
+_TOP_LEVEL = ("name", "description", "default_scenario", "validation_system")
 
 
 @dataclass(frozen=True)
@@ -246,6 +246,9 @@ class System:
     simulation: Simulation = field(default_factory=Simulation)
     #: The scenario used when none is named (a built-in scenario name or a path).
     default_scenario: str | None = None
+    #: The system whose simulated runs validate this one's simulation against on-sky data (paper
+    #: section 3.2: Keck II for PSI-Red); a report of this system accepts runs of both.
+    validation_system: str | None = None
 
 
 def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
@@ -269,11 +272,10 @@ def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
             raise DesignError(f"{source}: missing '{name}'")
     name = parse_value("text", raw["name"], f"{source}: name")
     description = parse_value("text", raw["description"], f"{source}: description")
-    default_scenario = None
-    if "default_scenario" in raw:
-        default_scenario = parse_value(
-            "text", raw["default_scenario"], f"{source}: default_scenario"
-        )
+    default_scenario, validation_system = (
+        parse_value("text", raw[key], f"{source}: {key}") if key in raw else None
+        for key in ("default_scenario", "validation_system")
+    )
     sections = {
         key: build_section(cls, raw[key], f"{source}: [{key}]")
         for key, cls in _SECTIONS.items()
@@ -297,6 +299,7 @@ def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
         source=source,
         surfaces=surfaces,
         default_scenario=default_scenario,
+        validation_system=validation_system,
         **sections,
     )
     _check_consistency(system)
@@ -393,7 +396,13 @@ def load_system(name_or_path: str | os.PathLike, overrides: Iterable[str] = ()) 
     DesignError
         If the file cannot be read or any value is missing, unknown or of the wrong kind.
     """
+    return system_from_mapping(*read_system(name_or_path, overrides))
+
+
+def read_system(name_or_path: str | os.PathLike, overrides: Iterable[str] = ()) -> tuple[dict, str]:
+    """The parsed TOML document of a system definition, overrides applied, and its source
+    (as `load_system` validates it; for reports that show the definition as written)."""
     raw, source = read_definition(name_or_path, _PACKAGE, "system definition", _LIBRARIES)
     for assignment in overrides:
         _apply_override(raw, *parse_override(assignment))
-    return system_from_mapping(raw, source)
+    return raw, source

@@ -155,28 +155,37 @@ def render(
         return buffer.getvalue().rstrip("\n")
     if fmt not in ("table", "markdown"):
         raise ValueError(f"unknown format {fmt!r}")  # the CLI offers only FORMATS
-    design = {
+    design, requirements = row_columns(rows), check_columns(checks)
+    if fmt == "markdown":
+        parts = [_markdown(design)]
+        if checks:
+            parts.append(_markdown(requirements))
+        return "\n\n".join(parts)
+    parts = [_aligned(design, ["value"])]
+    if checks:
+        parts.append(_aligned(requirements, ["achieved"]))
+    return "\n\n".join(parts)
+
+
+def row_columns(rows: Sequence[Row]) -> dict[str, list[str]]:
+    """Rows as the displayed columns of the terminal, Markdown and HTML tables."""
+    return {
         "section": [r.section for r in rows],
         "quantity": [r.quantity for r in rows],
         "value": [_display(r.magnitude()) for r in rows],
         "unit": [r.unit for r in rows],
         "note": [r.note for r in rows],
     }
-    requirement_columns = {
+
+
+def check_columns(checks: Sequence) -> dict[str, list[str]]:
+    """Requirement checks as displayed columns: requirement, required, achieved, result."""
+    return {
         "requirement": [c.name for c in checks],
         "required": [c.required for c in checks],
         "achieved": [f"{_display(c.achieved)} {c.unit}" for c in checks],
         "result": ["pass" if c.passed else "FAIL" for c in checks],
     }
-    if fmt == "markdown":
-        parts = [_markdown(design)]
-        if checks:
-            parts.append(_markdown(requirement_columns))
-        return "\n\n".join(parts)
-    parts = [_aligned(design, ["value"])]
-    if checks:
-        parts.append(_aligned(requirement_columns, ["achieved"]))
-    return "\n\n".join(parts)
 
 
 TABLE_FORMATS = ("table", "json", "csv", "markdown", "latex", "html")
@@ -198,7 +207,7 @@ def _latex_escape(text: str) -> str:
     return "".join(_LATEX_SPECIAL.get(character, character) for character in text)
 
 
-def _formatted_columns(table: Table) -> dict[str, list[str]]:
+def formatted_columns(table: Table) -> dict[str, list[str]]:
     """Each column as the strings its ``format`` gives."""
     return {
         name: [cell.strip() for cell in table[name].pformat(show_name=False, max_lines=-1)]
@@ -223,7 +232,7 @@ def render_tables(tables: Sequence[Table], fmt: str) -> str:
             lines = table.pformat(max_lines=-1, max_width=-1, align=align)
             blocks.append(title + "\n" + "\n".join(lines))
         elif fmt == "markdown":
-            blocks.append(f"**{title}**\n\n" + _markdown(_formatted_columns(table)))
+            blocks.append(f"**{title}**\n\n" + _markdown(formatted_columns(table)))
         elif fmt == "csv":
             # No title line: astropy's CSV reader takes a leading '#' line for the header.
             plain = table.copy()
@@ -234,7 +243,7 @@ def render_tables(tables: Sequence[Table], fmt: str) -> str:
             plain.write(buffer, format="ascii.csv")
             blocks.append(buffer.getvalue().rstrip("\n"))
         elif fmt == "latex":
-            columns = _formatted_columns(table)
+            columns = formatted_columns(table)
             escaped = Table(
                 {_latex_escape(k): [_latex_escape(v) for v in c] for k, c in columns.items()},
                 dtype=[str] * len(columns),

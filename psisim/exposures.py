@@ -196,7 +196,12 @@ def contrast_of_run(folder, exposure_s: float | None = None):
     images = read_run_images(folder)
     exposures = sum_exposures(images, exposure_s)
     write_exposures(images, exposures)
-    curve: MedianContrast = median_contrast(
+    return exposure_contrast(images, exposures), exposures, images
+
+
+def exposure_contrast(images: RunImages, exposures: Exposures) -> MedianContrast:
+    """The median contrast curve of a run's exposures (nothing written)."""
+    return median_contrast(
         exposures.coronagraph,
         images.off_axis_psf,
         exposures.frames,
@@ -204,4 +209,3 @@ def contrast_of_run(folder, exposure_s: float | None = None):
         images.pixel_arcsec,
         exposures.exposure_s,
     )
-    return curve, exposures, images

@@ -17,25 +17,8 @@ import numpy as np
 from astropy.io import fits
 from astropy.table import Table
 
-from psidesign.files import write_atomically
+from psidesign.plots import pyplot, save_png
 from psisim.contrast import MedianContrast
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(figure, path) -> Path:
-    plt = _pyplot()
-    try:
-        return write_atomically(path, lambda tmp: figure.savefig(tmp, format="png", dpi=110))
-    finally:
-        plt.close(figure)
 
 
 def _log_image(axis, image, extent_lambda_d, title, figure, floor=1e-7):
@@ -56,7 +39,7 @@ def _log_image(axis, image, extent_lambda_d, title, figure, floor=1e-7):
 
 def plot_snapshot(run_folder, path, title: str = "") -> Path:
     """The last frame of a run: coronagraphic image, x and y slopes, PSF."""
-    plt = _pyplot()
+    plt = pyplot()
     with fits.open(Path(run_folder) / "snapshot.fits") as hdus:
         coronagraph = np.asarray(hdus[0].data)
         header = hdus[0].header
@@ -74,12 +57,12 @@ def plot_snapshot(run_folder, path, title: str = "") -> Path:
         figure.colorbar(artist, ax=axis, shrink=0.8)
     _log_image(axes[3], psf, extent, "instantaneous PSF (units of the perfect peak)", figure)
     figure.suptitle(f"{title} at t = {header['TIME']:.3f} s")
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def plot_telemetry(run_folder, path, title: str = "") -> Path:
     """Strehl ratio and residual WFE against time."""
-    plt = _pyplot()
+    plt = pyplot()
     table = Table.read(Path(run_folder) / "telemetry.ecsv", format="ascii.ecsv")
     figure, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
     wavelength = table.meta.get("science_wavelength_um")
@@ -89,13 +72,21 @@ def plot_telemetry(run_folder, path, title: str = "") -> Path:
     axes[1].set_ylabel("residual WFE [nm RMS]")
     axes[1].set_xlabel("time [s]")
     figure.suptitle(title)
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
-def plot_contrast(curves: dict[str, MedianContrast], path, title: str = "", normalise_at=None):
+def plot_contrast(
+    curves: dict[str, MedianContrast],
+    path,
+    title: str = "",
+    normalise_at=None,
+    analytic: tuple[str, np.ndarray, np.ndarray] | None = None,
+):
     """Median contrast curves (with their 16-84% spread) against separation; with
-    ``normalise_at`` (lambda/D), every curve divided by the first curve's value there."""
-    plt = _pyplot()
+    ``normalise_at`` (lambda/D), every curve divided by the first curve's value there; with
+    ``analytic`` = (label, separation in lambda/D, contrast), that curve dashed over the same
+    separations (an error budget's analytic halo)."""
+    plt = pyplot()
     figure, axis = plt.subplots(figsize=(7.5, 5), layout="constrained")
     first = next(iter(curves.values()))
     scale = first.at(normalise_at) if normalise_at is not None else 1.0
@@ -106,6 +97,10 @@ def plot_contrast(curves: dict[str, MedianContrast], path, title: str = "", norm
             axis.fill_between(
                 x, curve.p16 / scale, curve.p84 / scale, alpha=0.25, color=line.get_color()
             )
+    if analytic is not None:
+        label, separation, contrast = analytic
+        shown = separation <= first.separation_lambda_d[-1]
+        axis.semilogy(separation[shown], contrast[shown] / scale, "--", color="black", label=label)
     axis.set_xlabel("separation [lambda/D]")
     if normalise_at is None:
         axis.set_ylabel("5-sigma raw contrast (student-t)")
@@ -122,4 +117,4 @@ def plot_contrast(curves: dict[str, MedianContrast], path, title: str = "", norm
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
     figure.suptitle(f"{title}: {first.n_exposures} x {first.exposure_s:g} s exposures", fontsize=10)
-    return _save(figure, path)
+    return save_png(figure, path)
