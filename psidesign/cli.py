@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 
 from psidesign import __version__
@@ -126,6 +127,16 @@ def _budget(args: argparse.Namespace) -> str:
     return render_tables(budget_tables(budget), args.format)
 
 
+def _report(args: argparse.Namespace) -> str:
+    from psidesign.report import build_report, write_report
+    from psidesign.system import read_system
+
+    raw, source = read_system(args.system, args.overrides)
+    document = build_report(raw, source, args.runs, shlex.join(args.command_line))
+    path = write_report(args.out, document)
+    return f"{path}: design report of {raw['name']} ({len(args.runs)} run(s))"
+
+
 def _finite_number(text: str) -> float:
     try:
         value = float(text)
@@ -193,12 +204,34 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("systems", nargs="+", metavar="SYSTEM", help="names or paths")
     compare.add_argument("--format", choices=TABLE_FORMATS, default="table")
     compare.set_defaults(run=_compare)
+
+    report = commands.add_parser(
+        "report", help="one self-contained HTML design report, with sections for runs"
+    )
+    add_system_options(report)
+    report.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        dest="runs",
+        metavar="RUN_DIR",
+        help="a complete psisim run of the system or of its validation system (repeatable)",
+    )
+    report.add_argument(
+        "--out",
+        default="report.html",
+        metavar="FILE.html",
+        help="where to write the report (default: report.html)",
+    )
+    report.set_defaults(run=_report)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``psidesign``; bad input prints one line on stderr and returns 2."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.command_line = ["psidesign", *argv]
     try:
         output = args.run(args)
     except DesignError as error:

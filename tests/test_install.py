@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 REPOSITORY = Path(__file__).resolve().parents[1]
-SHIPPED = ["pyproject.toml", "README.md", "psidesign", "psisim", "budgets"]
+SHIPPED = ["pyproject.toml", "README.md", "psidesign", "psisim", "budgets", "reports"]
 
 
 def test_wheel_install_runs_from_any_directory(tmp_path):
@@ -62,3 +62,12 @@ def test_wheel_install_runs_from_any_directory(tmp_path):
     )
     assert json.loads(psi_red.stdout)["ellipse_focal_length_mm"] == pytest.approx(2700.0)
     assert subprocess.run([venv / "bin" / "psisim", "--version"], cwd=elsewhere).returncode == 0
+    # The report's templates come from the wheel, not from this checkout.
+    report = subprocess.run(
+        [venv / "bin" / "psidesign", "report", "--system", "keck2", "--out", "keck2.html"],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+    )
+    assert report.returncode == 0, report.stderr
+    assert "<h1>keck2 design report</h1>" in (elsewhere / "keck2.html").read_text()

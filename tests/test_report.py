@@ -1,0 +1,256 @@
+"""The HTML design report: its structure and numbers, self-containment, escaping, bad runs, and a
+real headless Chromium rendering it (Debian's chromium and chromium-driver, installed by .ci/run).
+"""
+
+import base64
+import json
+import os
+import shutil
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psidesign.bands import DEFAULT_BANDS, parse_band
+from psidesign.definitions import split_overrides
+from psidesign.first_order import design_first_order, relay_rows
+from psidesign.report import build_report
+from psidesign.scenario import scenario_for
+from psidesign.system import load_system, read_system
+from psidesign.tables import row_columns
+from psidesign.warm_optics import analyse_warm_optics, summary_table
+from psisim.calibration import CalibrationStore
+from psisim.config import simulation_config
+from psisim.exposures import exposure_contrast, read_run_images, sum_exposures
+from psisim.run import simulate
+
+SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
+SECTIONS = ["definition", "requirements", "relay", "wfs", "emissivity", "budget", "provenance"]
+CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
+
+
+class _Document(HTMLParser):
+    """Sections, tables (caption, id, rows of cell text), images and links of an HTML page."""
+
+    def __init__(self, text: str):
+        super().__init__()
+        self.sections, self.images, self.links, self.scripts = [], [], [], 0
+        self.tables, self._cell, self._table = [], None, None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "section":
+            self.sections.append(attrs.get("id"))
+        elif tag == "table":
+            self._table = {"id": attrs.get("id"), "caption": "", "rows": [], "section": None}
+            self._table["section"] = self.sections[-1] if self.sections else None
+        elif tag == "tr" and self._table is not None:
+            self._table["rows"].append([])
+        elif tag in ("td", "th", "caption"):
+            self._cell = []
+        elif tag == "img":
+            self.images.append(attrs.get("src", ""))
+        elif tag in ("a", "link"):
+            self.links.append(attrs.get("href", ""))
+        elif tag == "script":
+            self.scripts += 1
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._table is not None and self._cell is not None:
+            self._table["rows"][-1].append("".join(self._cell).strip())
+            self._cell = None
+        elif tag == "caption" and self._table is not None:
+            self._table["caption"] = "".join(self._cell or []).strip()
+            self._cell = None
+        elif tag == "table":
+            self.tables.append(self._table)
+            self._table = None
+
+    def table(self, id_=None, caption_start=None) -> list[list[str]]:
+        for table in self.tables:
+            if (id_ and table["id"] == id_) or (
+                caption_start and table["caption"].startswith(caption_start)
+            ):
+                return table["rows"]
+        raise AssertionError(f"no table {id_ or caption_start!r}")
+
+
+@pytest.fixture(scope="module")
+def keck_run(tmp_path_factory):
+    """A 2 s small fast-engine Keck II run (a validation run for PSI-Red reports)."""
+    system_overrides, scenario_overrides = split_overrides(SMALL)
+    system = load_system("keck2", system_overrides)
+    config = simulation_config(system, scenario_for(system, None, scenario_overrides), 2.0)
+    folder = tmp_path_factory.mktemp("runs") / "keck-small"
+    simulate(config, folder, CalibrationStore(tmp_path_factory.mktemp("calibration")))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def design_report():
+    raw, source = read_system("psi-red")
+    return build_report(raw, source, command="psidesign report")
+
+
+@pytest.fixture(scope="module")
+def run_report(tmp_path_factory, keck_run):
+    raw, source = read_system("psi-red")
+    path = tmp_path_factory.mktemp("report") / "psi-red.html"
+    path.write_text(build_report(raw, source, [keck_run], command="psidesign report --run x"))
+    return path
+
+
+def test_every_section_is_there_and_the_tables_hold_the_computed_values(design_report):
+    document = _Document(design_report)
+    assert document.sections == SECTIONS
+    system = load_system("psi-red")
+    rows = relay_rows(design_first_order(system))
+    expected = row_columns([row for row in rows if row.section != "WFS"])
+    table = document.table("relay-table")
+    assert [cells[2] for cells in table[1:]] == expected["value"]
+    relay = {cells[1]: cells[2] for cells in table[1:]}
+    assert relay["pupil diameter on the DM"] == "180"  # paper section 2: 120 x 1.5 mm
+    assert relay["output f-number"] == "30"
+    wfs = {cells[1]: cells[2] for cells in document.table("wfs-table")[1:]}
+    assert wfs["pixels across each pupil image"] == "156"
+    requirements = document.table("requirements-table")
+    assert [cells[3] for cells in requirements[1:]] == ["pass", "pass", "pass"]
+    bands = [parse_band(text) for text in DEFAULT_BANDS]
+    summary = summary_table(
+        [analyse_warm_optics(load_system(n), bands) for n in ("psi-red", "mirao")]
+    )
+    emissivity = document.table(caption_start="Totals: the paper's first-order sum")
+    assert [cells[3] for cells in emissivity[1:]] == [
+        format(value, summary["emissivity, first-order sum"].format)
+        for value in summary["emissivity, first-order sum"]
+    ]
+    assert [cells[3] for cells in emissivity[1:]] == ["0.1200", "0.1600"]  # paper section 2.4
+    assert document.table("comparison-table")[0] == ["parameter", "psi-red", "mirao"]
+
+
+def test_the_report_is_self_contained(design_report):
+    document = _Document(design_report)
+    assert len(document.images) == 3  # detector layout, emissivity, error budget
+    for source in document.images:
+        assert source.startswith("data:image/png;base64,")
+        assert base64.b64decode(source.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert all(link.startswith("#") for link in document.links)
+    assert document.scripts == 0
+    assert "http://" not in design_report and "https://" not in design_report
+
+
+def test_text_from_the_definition_is_escaped():
+    raw, source = read_system("keck2", ["description=<script>alert(1)</script> & <b>"])
+    document = build_report(raw, source)
+    assert "<script>" not in document and "<b>" not in document
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; &amp; &lt;b&gt;" in document
+    assert _Document(document).scripts == 0
+
+
+def test_a_run_section_shows_the_run_against_its_budget(run_report, keck_run):
+    document = _Document(run_report.read_text())
+    assert document.sections == [*SECTIONS[:-1], "run-1", "provenance"]
+    assert len(document.images) == 3 + 3  # telemetry, snapshot, contrast
+    images = read_run_images(keck_run)
+    curve = exposure_contrast(images, sum_exposures(images))
+    table = document.table(caption_start="Contrast of 1 exposure(s) of 2 s")
+    for cells in table[1:]:
+        separation = float(cells[0])
+        assert float(cells[1]) == pytest.approx(
+            np.interp(separation, curve.separation_lambda_d, curve.median), rel=1e-3
+        )
+    text = run_report.read_text()
+    # The small configuration is not the definition's: the report says its budget is not the run's.
+    assert "the run changes the definition&#39;s actuators_across, pupil_px" in text
+    assert images.config.config_hash in text and images.config.calibration_key in text
+    assert not (keck_run / "exposures").exists()  # a report writes nothing into the run
+
+
+def test_bad_runs_are_refused_and_nothing_is_written(tmp_path, keck_run, run_cli):
+    out = tmp_path / "report.html"
+    out.write_text("the previous report")
+    other = run_cli(
+        "psidesign", "report", "--system", "keck2", "--set", "name=keck2-variant",
+        "--run", str(keck_run), "--out", str(out),
+    )  # fmt: skip
+    assert other.returncode == 2
+    assert other.stderr.strip() == (
+        f"psidesign: {keck_run}: a run of keck2, not of keck2-variant: it does not belong in a "
+        "report of keck2-variant"
+    )
+    incomplete = tmp_path / "incomplete"
+    shutil.copytree(keck_run, incomplete)
+    record = json.loads((incomplete / "run.json").read_text())
+    (incomplete / "run.json").write_text(json.dumps(record | {"status": "running"}))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for folder, message in ((incomplete, "the run is running"), (empty, "not a run folder")):
+        result = run_cli("psidesign", "report", "--run", str(folder), "--out", str(out))
+        assert result.returncode == 2
+        assert len(result.stderr.strip().splitlines()) == 1
+        assert str(folder) in result.stderr and message in result.stderr
+    assert out.read_text() == "the previous report"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "incomplete", "report.html"]
+
+
+def test_the_cli_writes_the_report_where_asked(tmp_path, run_cli):
+    result = run_cli("psidesign", "report", "--system", "keck2", "--out", "keck.html")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "keck.html: design report of keck2 (0 run(s))"
+    text = (tmp_path / "keck.html").read_text()
+    assert _Document(text).sections[0] == "definition"
+    assert "<code>psidesign report --system keck2 --out keck.html</code>" in text
+
+
+def _browser():
+    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
+        if os.environ.get("CI"):
+            pytest.fail(
+                "CI must have Debian's chromium and chromium-driver (.ci/run installs them)"
+            )
+        pytest.skip(
+            "needs /usr/bin/chromium and /usr/bin/chromedriver (apt install chromium "
+            "chromium-driver)"
+        )
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = str(CHROMIUM)
+    # Headless and offline: no sandbox as root, no background connections on a closed network.
+    for argument in (
+        "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+        "--disable-quic", "--no-first-run", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--window-size=1300,2000",
+    ):  # fmt: skip
+        options.add_argument(argument)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
+
+
+def test_headless_chromium_renders_the_report(run_report, tmp_path):
+    browser = _browser()
+    try:
+        browser.get(run_report.as_uri())
+        images = browser.execute_script(
+            "return Array.from(document.images).map("
+            "i => [i.complete, i.naturalWidth, i.naturalHeight])"
+        )
+        sections = browser.execute_script(
+            "return Array.from(document.querySelectorAll('section')).map(s => s.id)"
+        )
+        errors = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+        screenshot = tmp_path / "report.png"
+        assert browser.save_screenshot(str(screenshot))
+    finally:
+        browser.quit()
+    assert errors == []
+    assert len(images) == 6 and all(done and w > 100 and h > 100 for done, w, h in images)
+    assert sections == [*SECTIONS[:-1], "run-1", "provenance"]
+    assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
