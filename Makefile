@@ -4,6 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+# The main job: the PSI-Red design report with a Keck II validation run of one 18 s exposure.
+OUT := out
+KECK_RUN := $(OUT)/keck2-validation-18s
+REPORT := $(OUT)/psi-red-report.html
 
 .PHONY: run test lint clean
 
@@ -20,7 +24,10 @@ $(TEST_STAMP): $(STAMP) requirements-test.lock
 	touch $(TEST_STAMP)
 
 run: $(STAMP)
-	$(BIN)/psidesign relay --system psi-red
+	mkdir -p $(OUT)
+	rm -rf $(KECK_RUN)
+	$(BIN)/psisim run --system keck2 --duration 18 --out $(KECK_RUN)
+	$(BIN)/psidesign report --system psi-red --run $(KECK_RUN) --out $(REPORT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
