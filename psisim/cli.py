@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from psidesign import __version__
 from psidesign.cli import add_system_options, command_parser
@@ -272,6 +273,31 @@ def _tune_piston(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from psisim.calibration import default_store_path
+    from psisim.sweep import load_sweep, make_client, run_sweep
+
+    sweep = load_sweep(args.sweep)  # every point checked before a cluster starts
+    if args.workers is not None and args.workers < 1:
+        raise DesignError(f"--workers {args.workers}: expected 1 or more")
+    out = Path(args.out or Path("sweeps") / sweep.name)
+    store = args.calibration_dir or default_store_path()
+    client = make_client(args.scheduler, args.workers)
+    try:
+        print(
+            f"{sweep.name}: {len(sweep.points)} points; Dask dashboard {client.dashboard_link}",
+            file=sys.stderr,
+        )
+        rows = run_sweep(sweep, out, client, store, lambda line: print(line, file=sys.stderr))
+    finally:
+        client.close()
+        if args.scheduler is None:
+            client.cluster.close()
+    failed = sum(row["status"] == "failed" for row in rows)
+    print(f"{out / 'summary.csv'}: {len(rows) - failed} points done, {failed} failed")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser, commands = command_parser(
         "psisim", "End-to-end AO simulation of PSI-Red and Keck II.", __version__
@@ -368,6 +394,25 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--calibration-dir", metavar="DIR", help="calibration store")
     tune.add_argument("--format", choices=("table", "json"), default="table")
     tune.set_defaults(run=_tune_piston)
+
+    sweep = commands.add_parser(
+        "sweep", help="run a grid of configurations as Dask tasks, with a summary table"
+    )
+    sweep.add_argument("sweep", metavar="SWEEP.toml", help="the sweep definition")
+    sweep.add_argument(
+        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (default: a local one)"
+    )
+    sweep.add_argument(
+        "--workers", type=int, metavar="N", help="local worker processes (default: one per core)"
+    )
+    sweep.add_argument("--out", metavar="DIR", help="sweep folder (default: sweeps/NAME)")
+    sweep.add_argument(
+        "--calibration-dir",
+        metavar="DIR",
+        help="calibration store shared by "
+        "the workers (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
+    )
+    sweep.set_defaults(run=_sweep)
     return parser
 
 
