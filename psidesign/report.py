@@ -114,13 +114,12 @@ def _contrast_at(curve_x, curve_y, separations):
 
 def run_section(images, system: System) -> RunSection:
     """Telemetry, images and the contrast curve of a run, against its system's error budget."""
-    from astropy.table import Table
-
     from psidesign.error_budget import compute_budget, marechal_strehl
     from psidesign.scenario import scenario_for
     from psisim.config import simulation_config
     from psisim.exposures import exposure_contrast, sum_exposures
     from psisim.figures import plot_contrast, plot_snapshot, plot_telemetry
+    from psisim.run import telemetry_means
 
     config, record = images.config, images.record
     run_system = load_system(config.system)
@@ -188,8 +187,7 @@ def run_section(images, system: System) -> RunSection:
         },
         ("separation (lambda/D)", "simulated (median)", "error budget halo (analytic)"),
     )
-    telemetry = Table.read(images.folder / "telemetry.ecsv", format="ascii.ecsv")
-    strehl, wfe = float(np.mean(telemetry["strehl"])), float(np.mean(telemetry["wfe_nm"]))
+    means = telemetry_means(images.folder)
     summary = HtmlTable(
         "Run",
         {
@@ -206,8 +204,8 @@ def run_section(images, system: System) -> RunSection:
             "value": [
                 f"{config.duration:g} s",
                 f"{config.steps}",
-                f"{strehl:.3f}",
-                f"{wfe:.1f} nm",
+                f"{means['mean_strehl']:.3f}",
+                f"{means['mean_wfe_nm']:.1f} nm",
                 f"{marechal_strehl(budget.total_wfe_nm, science_um * 1e3):.3f}",
                 f"{budget.total_wfe_nm:.1f} nm",
                 record["engine"],
@@ -329,15 +327,14 @@ def build_report(raw: dict, source: str, run_folders: Sequence = (), command: st
             "Warm-surface emissivity and throughput", lambda path: plot_warm_optics(analyses, path)
         )
         comparison = astropy_table(comparison_table(compared))
-    budget = None
+    budget = []
     if system.default_scenario is not None:
-        scenario = scenario_for(system, None)
-        budget = compute_budget(system, scenario)
+        errors = compute_budget(system, scenario_for(system, None))
         figures["budget"] = _image(
             "Error terms and the analytic raw contrast",
-            lambda path: plot_error_budget(budget, path),
+            lambda path: plot_error_budget(errors, path),
         )
-        budget = [astropy_table(table) for table in budget_tables(budget)]
+        budget = [astropy_table(table) for table in budget_tables(errors)]
     sections = [run_section(images, system) for images in runs]
     environment = _environment()
     document = environment.get_template("report.html.j2").render(

@@ -409,8 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--calibration-dir",
         metavar="DIR",
-        help="calibration store shared by "
-        "the workers (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
+        help="calibration store, shared by the workers "
+        "(default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
     )
     sweep.set_defaults(run=_sweep)
     return parser

@@ -172,6 +172,15 @@ def loop_health(wfe_nm) -> dict:
     }
 
 
+def telemetry_means(folder) -> dict:
+    """Mean Strehl ratio and mean residual WFE [nm] over a complete run's telemetry."""
+    table = Table.read(Path(folder) / "telemetry.ecsv", format="ascii.ecsv")
+    return {
+        "mean_strehl": float(np.mean(table["strehl"])),
+        "mean_wfe_nm": float(np.mean(table["wfe_nm"])),
+    }
+
+
 class Run:
     """A run folder and the loop that fills it."""
 

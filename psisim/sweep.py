@@ -37,13 +37,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from psidesign.errors import DesignError
 
 #: Separations (lambda/D) of the summary's contrast columns.
 SUMMARY_SEPARATIONS = (2, 5, 10)
-POINT_FILE = "point.json"
 REPLICATE_KEY = "seed"
 
 
@@ -54,10 +51,6 @@ class SweepPoint:
     name: str
     assignments: dict
     config: object  # psisim.config.SimulationConfig
-
-    @property
-    def overrides(self) -> list[str]:
-        return [f"{k}={v}" for k, v in self.assignments.items() if k != REPLICATE_KEY]
 
 
 @dataclass(frozen=True)
@@ -162,20 +155,17 @@ def calibrate_task(config, store_root: str) -> str:
     from psisim.calibration import CalibrationStore
     from psisim.fast import FastEngine
 
-    FastEngine.check_memory(config)
-    FastEngine(config, CalibrationStore(store_root))
+    FastEngine(config, CalibrationStore(store_root))  # refuses a point beyond the memory first
     return config.calibration_key
 
 
 def summarise_run(folder, assignments: dict) -> dict:
     """The summary row of a complete run: its assignments, mean Strehl and WFE, and the median
     contrast at `SUMMARY_SEPARATIONS`."""
-    from astropy.table import Table
-
     from psisim.exposures import exposure_contrast, read_run_images, sum_exposures
+    from psisim.run import telemetry_means
 
     images = read_run_images(folder)
-    telemetry = Table.read(Path(folder) / "telemetry.ecsv", format="ascii.ecsv")
     curve = exposure_contrast(images, sum_exposures(images))
     row = {
         "point": Path(folder).name,
@@ -183,8 +173,7 @@ def summarise_run(folder, assignments: dict) -> dict:
         "status": "done",
         "error": "",
         "seed_used": images.config.seed,
-        "mean_strehl": float(np.mean(telemetry["strehl"])),
-        "mean_wfe_nm": float(np.mean(telemetry["wfe_nm"])),
+        **telemetry_means(folder),
         "loop_diverged": images.loop_diverged,
     }
     for separation in SUMMARY_SEPARATIONS:
