@@ -94,6 +94,8 @@ class SimulationConfig:
 
         Measured (README, "Known problem"; 5 s runs of 40 actuators): 1.3 and 1.63 pixels per
         actuator diverge, 1.9 (Keck II) and 2.0 hold; `STABLE_PIXELS_PER_ACTUATOR` lies between.
+        The engines sample the optics at the detector's pixels; it is that sampling of the DM and
+        the turbulence which fails (`bench/oversampled_optics.py`).
         """
         if self.pixels_per_actuator >= STABLE_PIXELS_PER_ACTUATOR:
             return None
