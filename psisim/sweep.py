@@ -225,7 +225,8 @@ def run_sweep(sweep: Sweep, out, client, store_root, report=print) -> list[dict]
     """
     from distributed import as_completed
 
-    out = Path(out)
+    # Absolute paths: a worker's working folder is its own, not this process's.
+    out, store_root = Path(out).resolve(), Path(store_root).resolve()
     out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(
         json.dumps(

@@ -155,5 +155,9 @@ def test_a_sweep_runs_on_an_existing_scheduler(tmp_path, client, run_cli):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "out/summary.csv: 2 points done, 0 failed"
+    # The relative --out is the sweep's folder, not a folder of the workers' working directory.
+    assert sorted(p.name for p in (tmp_path / "out").glob("point-*")) == [
+        point.name for point in load_sweep(path).points
+    ]
     assert "points: 2/2 done, 0 running or queued, 0 failed" in result.stderr
     assert client.submit(sum, [1, 2]).result() == 3  # the sweep left the cluster it was lent up
