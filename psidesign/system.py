@@ -118,6 +118,9 @@ class Simulation:
     focal_field_lambda_d: float | None = spec("ratio", None)
     #: Simulated time between checkpoints.
     checkpoint_interval: u.Quantity = spec("time", 10 * u.s)
+    #: Optics samples (pupil, DM, turbulence) per WFS detector pixel across; the pyramid's images
+    #: are binned onto the detector. 1 samples the optics at the detector's pixels.
+    optics_oversampling: int = spec("count", 1)
 
 
 @dataclass(frozen=True)

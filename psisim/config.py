@@ -68,6 +68,7 @@ class SimulationConfig:
     focal_field_lambda_d: float
     checkpoint_interval: float  # s
     exposure: float | None = None  # s, of the exposures contrast curves are computed on
+    optics_oversampling: int = 1  # optics samples per WFS detector pixel across
 
     @property
     def steps(self) -> int:
@@ -84,26 +85,33 @@ class SimulationConfig:
         return slopes, actuators
 
     @property
+    def optics_px(self) -> int:
+        """Samples of the pupil grid across the telescope diameter (the optics' sampling)."""
+        return self.pupil_px * self.optics_oversampling
+
+    @property
     def pixels_per_actuator(self) -> float:
-        """WFS (and pupil-grid) pixels per actuator pitch across the pupil."""
-        return self.pupil_px / self.actuators_across
+        """Samples of the optics (pupil grid) per actuator pitch across the pupil."""
+        return self.optics_px / self.actuators_across
 
     @property
     def sampling_warning(self) -> str | None:
         """Why the closed loop is likely to diverge at this sampling, or None.
 
-        Measured (README, "Known problem"; 5 s runs of 40 actuators): 1.3 and 1.63 pixels per
-        actuator diverge, 1.9 (Keck II) and 2.0 hold; `STABLE_PIXELS_PER_ACTUATOR` lies between.
-        The engines sample the optics at the detector's pixels; it is that sampling of the DM and
-        the turbulence which fails (`bench/oversampled_optics.py`).
+        Measured (README, "Optics sampling"; 5 s runs of 40 actuators): optics sampled at 1.3 and
+        1.63 pixels per actuator diverge, 1.9 (Keck II) and 2.0 hold, and so does a 1.3 px
+        detector whose optics are sampled twice as finely (``optics_oversampling = 2``);
+        `STABLE_PIXELS_PER_ACTUATOR` lies between. What fails is the sampling of the DM and
+        the turbulence, not the detector's.
         """
         if self.pixels_per_actuator >= STABLE_PIXELS_PER_ACTUATOR:
             return None
         return (
-            f"{self.pupil_px} px pupils for {self.actuators_across} actuators is "
+            f"optics sampled at {self.optics_px} px for {self.actuators_across} actuators is "
             f"{self.pixels_per_actuator:.2f} pixels per actuator; loops below "
-            f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge within seconds "
-            "(README, Known problem)"
+            f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge within seconds; "
+            "simulation.optics_oversampling = 2 keeps the detector and samples the optics finer "
+            "(README, Optics sampling)"
         )
 
     @property
@@ -131,6 +139,7 @@ class SimulationConfig:
             "modulation_steps",
             "probe_fraction",
             "rcond",
+            "optics_oversampling",
         )
         return _hash({key: getattr(self, key) for key in keys} | {"engine": ENGINE_VERSION})
 
@@ -248,6 +257,7 @@ def simulation_config(
         focal_field_lambda_d=simulation.focal_field_lambda_d or 0.6 * dm.actuators_across,
         checkpoint_interval=float(simulation.checkpoint_interval.to_value(u.s)),
         exposure=_seconds(scenario.exposure),
+        optics_oversampling=simulation.optics_oversampling,
     )
 
 

@@ -29,7 +29,7 @@ from psisim.calibration import tikhonov_inverse
 from psisim.config import SimulationConfig
 from psisim.engine import Engine
 from psisim.fraunhofer import FraunhoferFFT
-from psisim.pyramid import PyramidWFS
+from psisim.pyramid import PyramidWFS, bin_to_detector
 from psisim.science_camera import ScienceCamera
 
 
@@ -38,7 +38,7 @@ def estimate_memory_bytes(config: SimulationConfig, batch: int = 4) -> int:
     the float64 normal matrix, the float32 reconstructor, and the batched pyramid arrays."""
     slopes, actuators = config.matrix_shape_estimate
     matrices = 4 * slopes * actuators * 2 + 8 * actuators**2 + 8 * 4096 * actuators * 2
-    focal = (3 * config.pupil_px) ** 2
+    focal = (3 * config.optics_px) ** 2
     pyramid = 8 * focal * config.modulation_steps * (2 * batch + 1) * 2
     return int(matrices + pyramid + 512 * 1024**2)
 
@@ -93,7 +93,8 @@ class FastPyramid(PyramidWFS):
         xp.square(pairs, out=pairs)
         summed = pairs.sum(axis=1)  # over the modulation
         power = summed[..., 0::2] + summed[..., 1::2]
-        return (power * self._scale).reshape(len(fields), n * n).astype(xp.float64)
+        power = (power * self._scale).reshape(len(fields), n * n).astype(xp.float64)
+        return bin_to_detector(power, self.config.optics_oversampling, xp)
 
 
 class FastVortex:

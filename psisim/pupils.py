@@ -26,8 +26,9 @@ _TMT = {"diameter": 30.0, "obscuration": 3.636, "spider": 0.22, "angles": (30, 9
 
 
 def make_pupil_grid(config) -> hcipy.Grid:
-    """The pupil grid: ``pupil_px`` pixels across the telescope diameter (the WFS sampling)."""
-    return hcipy.make_pupil_grid(config.pupil_px, config.diameter)
+    """The pupil grid: ``optics_px`` samples across the telescope diameter (the WFS detector's
+    ``pupil_px`` times ``optics_oversampling``)."""
+    return hcipy.make_pupil_grid(config.optics_px, config.diameter)
 
 
 def _aperture_function(aperture: str, return_segments: bool = False):

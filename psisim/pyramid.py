@@ -4,7 +4,8 @@ Reference implementation from stock HCIPy: `hcipy.PyramidWavefrontSensorOptics` 
 `hcipy.ModulatedPyramidWavefrontSensorOptics` with its default method (a tilted input for each of
 the modulation positions), the modulation radius given in lambda/D at the WFS wavelength. The four
 pupil images, ``pupil_px`` across with centres ``pupil_separation_px`` apart, fall on an output
-grid of the same pixel size as the pupil grid.
+grid of the same pixel size as the pupil grid; with ``optics_oversampling`` = b the pupil grid has
+b samples per detector pixel across, and the output is binned b x b onto the detector.
 
 Slopes as in the paper (section 3.1): a circular region of ``pupil_px`` pixels diameter is cut
 around each pupil image; with A, B, C, D the images in the (+,+), (-,+), (-,-), (+,-) quadrants and
@@ -15,15 +16,28 @@ the slopes of a flat wavefront are subtracted and the mean of each is removed.
 
 from __future__ import annotations
 
+import math
+
 import hcipy
 import numpy as np
 
 
 def make_output_grid(config) -> hcipy.Grid:
-    """Detector grid of the pyramid: square, twice the pupil separation across."""
-    pixel = config.diameter / config.pupil_px
-    size = 2 * config.pupil_separation_px
+    """The pyramid's output grid at the optics' sampling: square, twice the pupil separation
+    across (``optics_oversampling`` samples per detector pixel)."""
+    pixel = config.diameter / config.optics_px
+    size = 2 * config.pupil_separation_px * config.optics_oversampling
     return hcipy.make_pupil_grid(size, size * pixel)
+
+
+def bin_to_detector(images, oversampling: int, xp=np):
+    """Sum b x b blocks of flat square output images (B, (n b)^2) into detector frames (B, n^2)."""
+    if oversampling == 1:
+        return images
+    count, side = len(images), math.isqrt(images.shape[1])
+    n = side // oversampling
+    blocks = images.reshape(count, n, oversampling, n, oversampling)
+    return xp.sum(blocks, axis=(2, 4)).reshape(count, n * n)
 
 
 class PyramidWFS:
@@ -40,7 +54,7 @@ class PyramidWFS:
     def __init__(self, config, pupil_grid, fast_modulation_method: bool = False):
         self.config = config
         self.output_grid = make_output_grid(config)
-        separation = config.pupil_separation_px * config.diameter / config.pupil_px
+        separation = config.pupil_separation_px * config.diameter / config.pupil_px  # m
         optics = hcipy.PyramidWavefrontSensorOptics(
             pupil_grid,
             self.output_grid,
@@ -61,10 +75,10 @@ class PyramidWFS:
     def _subaperture_indices(self) -> np.ndarray:
         """Flat detector indices of the valid sub-apertures (a circle of ``pupil_px`` diameter)
         in each of the four pupil images A, B, C, D; shape (4, n)."""
-        n, size = self.output_grid.shape[0], self.config.pupil_px
+        n, size = 2 * self.config.pupil_separation_px, self.config.pupil_px
         half = (size - 1) / 2
         inside = self._valid_subapertures()
-        index = np.arange(self.output_grid.size).reshape(self.output_grid.shape)
+        index = np.arange(n * n).reshape(n, n)
         indices = []
         for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
             x0 = round((n - 1) / 2 + sx * self.config.pupil_separation_px / 2 - half)
@@ -77,7 +91,8 @@ class PyramidWFS:
         the modulation (it sums to about 1 for a unit-power input; HCIPy's ``power`` is the
         intensity times the pixel area)."""
         frames = self.optics.forward(wavefront)
-        return sum(np.asarray(frame.power) for frame in frames) / len(frames)
+        image = sum(np.asarray(frame.power) for frame in frames) / len(frames)
+        return bin_to_detector(image[None], self.config.optics_oversampling)[0]
 
     def slope_maps(self, slopes: np.ndarray) -> np.ndarray:
         """The x and y slopes as pupil maps, shape (2, pupil_px, pupil_px), NaN outside the valid

@@ -29,10 +29,10 @@ def estimate_memory_bytes(config: SimulationConfig) -> int:
     """
     slopes, actuators = config.matrix_shape_estimate
     dense = 8 * (3 * slopes * actuators + 2 * actuators**2)
-    pitch_px = config.pupil_px / config.actuators_across
+    pitch_px = config.pixels_per_actuator
     influence = actuators * math.pi * (3 * pitch_px) ** 2 * 12  # sparse, value + index
-    detector = (2 * config.pupil_separation_px) ** 2
-    pyramid = 16 * (config.modulation_steps + 4) * (detector + (3 * config.pupil_px) ** 2)
+    detector = (2 * config.pupil_separation_px * config.optics_oversampling) ** 2
+    pyramid = 16 * (config.modulation_steps + 4) * (detector + (3 * config.optics_px) ** 2)
     return int(dense + influence + pyramid + 512 * 1024**2)  # plus the interpreter and HCIPy
 
 

@@ -51,9 +51,7 @@ def test_fraunhofer_fft_equals_hcipys_matrix_fourier_transform(focal):
     assert np.max(np.abs(result - expected)) < 1e-12 * np.max(np.abs(expected))
 
 
-@pytest.fixture(scope="module")
-def keck_pyramids():
-    config = _config()
+def _pyramid_inputs(config):
     grid = pupils.make_pupil_grid(config)
     aperture = pupils.telescope_aperture(config, grid)
     rng = np.random.default_rng(1)
@@ -65,8 +63,16 @@ def keck_pyramids():
     return config, grid, wavefront
 
 
-def test_fast_pyramid_equals_hcipys_shifted_mask_pyramid(keck_pyramids):
-    config, grid, wavefront = keck_pyramids
+@pytest.fixture(scope="module")
+def keck_pyramids():
+    return _pyramid_inputs(_config())
+
+
+@pytest.mark.parametrize("oversampling", [1, 2])
+def test_fast_pyramid_equals_hcipys_shifted_mask_pyramid(oversampling):
+    overrides = [f"simulation.optics_oversampling={oversampling}"]
+    config, grid, wavefront = _pyramid_inputs(_config(overrides))
+    assert grid.shape[0] == oversampling * config.pupil_px
     shifted = PyramidWFS(config, grid, fast_modulation_method=True).image(wavefront)
     fast = FastPyramid(config, grid, BACKEND)
     field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)

@@ -82,7 +82,14 @@ def test_a_perfect_charge_2_vortex_nulls_an_unobstructed_pupil():
     assert np.max(camera.coronagraphic(tilted)) > 0.3
 
 
-def test_the_pyramid_is_linear_for_small_aberrations():
+def _flat_wavefront(aperture):
+    wavefront = hcipy.Wavefront(aperture, 1.65e-6)
+    wavefront.total_power = 1
+    return wavefront
+
+
+@pytest.mark.parametrize("oversampling", [1, 2])
+def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
     config = SimpleNamespace(
         diameter=1.0,
         pupil_px=32,
@@ -91,8 +98,10 @@ def test_the_pyramid_is_linear_for_small_aberrations():
         modulation_radius_lambda_d=5,
         modulation_steps=12,
         photons_per_frame=1e9,
+        optics_oversampling=oversampling,
+        optics_px=32 * oversampling,
     )
-    grid = hcipy.make_pupil_grid(32, 1.0)
+    grid = hcipy.make_pupil_grid(32 * oversampling, 1.0)
     aperture = hcipy.make_circular_aperture(1.0)(grid)
     wfs = PyramidWFS(config, grid)
 
@@ -103,6 +112,8 @@ def test_the_pyramid_is_linear_for_small_aberrations():
         return wfs.raw_slopes(wfs.image(wavefront))
 
     flat = slopes(0.0)
+    assert flat.size == 2 * np.count_nonzero(wfs._valid_subapertures())  # detector pixels
+    assert np.sum(wfs.image(_flat_wavefront(aperture))) == pytest.approx(1.0, abs=0.02)
     small, double, negative = (slopes(a) - flat for a in (5e-9, 10e-9, -5e-9))
     scale = np.max(np.abs(small))
     assert scale > 0

@@ -226,7 +226,9 @@ def test_resume_needs_an_interrupted_run_and_out_must_be_new(tmp_path, store):
 @pytest.mark.parametrize(
     ("system", "overrides", "warns"),
     [
-        ("psi-red", [], True),  # the paper's 156 px for 120 actuators: 1.3 px per actuator
+        # The paper's 156 px for 120 actuators (1.3 px per actuator) with the optics at 312 px.
+        ("psi-red", [], False),
+        ("psi-red", ["simulation.optics_oversampling=1"], True),  # the optics at 156 px
         ("keck2", [], False),  # 40 px for 21 actuators: 1.9, stable on sky and here
         ("keck2", ["wfs.pupil_px=32"], True),
     ],
