@@ -108,10 +108,6 @@ def read_run(folder, system: System):
     return images
 
 
-def _contrast_at(curve_x, curve_y, separations):
-    return [float(np.interp(s, curve_x, curve_y)) for s in separations]
-
-
 def run_section(images, system: System) -> RunSection:
     """Telemetry, images and the contrast curve of a run, against its system's error budget."""
     from psidesign.error_budget import compute_budget, marechal_strehl
@@ -128,10 +124,11 @@ def run_section(images, system: System) -> RunSection:
     warnings = []
     definition = simulation_config(run_system, scenario, config.duration, config.seed)
     if definition.config_hash != config.config_hash:
+        defined = definition.to_dict()
         changed = [
             key
             for key, value in config.to_dict().items()
-            if definition.to_dict().get(key) != value and key != "exposure"
+            if defined.get(key) != value and key != "exposure"
         ]
         warnings.append(
             f"the run changes the definition's {', '.join(changed) or 'exposure'}; the error "
@@ -175,8 +172,8 @@ def run_section(images, system: System) -> RunSection:
         ),
     ]
     shown = [s for s in CONTRAST_TABLE_SEPARATIONS if s <= curve.separation_lambda_d[-1]]
-    simulated = _contrast_at(curve.separation_lambda_d, curve.median, shown)
-    analytic = _contrast_at(budget.separation_lambda_d, budget.contrast, shown)
+    simulated = [curve.at(s) for s in shown]
+    analytic = np.interp(shown, budget.separation_lambda_d, budget.contrast)
     contrast = HtmlTable(
         f"Contrast of {curve.n_exposures} exposure(s) of {curve.exposure_s:g} s: simulated 5-sigma "
         "(student-t) median, and the budget's mean halo",

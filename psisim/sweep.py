@@ -207,12 +207,13 @@ def _one_line(error: BaseException) -> str:
 
 
 def _complete(folder: Path, point: SweepPoint) -> bool:
-    record_path = folder / "run.json"
-    if not record_path.is_file():
-        return False
-    record = json.loads(record_path.read_text())
+    from psisim.run import Run
+
+    record = Run(folder).record
     return (
-        record.get("status") == "complete" and record.get("config_hash") == point.config.config_hash
+        record is not None
+        and record.get("status") == "complete"
+        and record.get("config_hash") == point.config.config_hash
     )
 
 
