@@ -121,6 +121,13 @@ class Simulation:
     #: Optics samples (pupil, DM, turbulence) per WFS detector pixel across; the pyramid's images
     #: are binned onto the detector. 1 samples the optics at the detector's pixels.
     optics_oversampling: int = spec("count", 1)
+    #: How the fast engine measures the interaction matrix: ``jacobian``, one linearised WFS frame
+    #: per actuator (the exact derivative that push-pull approximates), or ``push-pull``, the
+    #: paper's +/- ``probe_fraction`` pokes. The reference engine always pushes and pulls.
+    interaction: str = spec("text", "jacobian", choices=("jacobian", "push-pull"))
+    #: Storage of the fast engine's reconstructor: ``float16`` (half the memory read each step,
+    #: float32 sums) or ``float32``.
+    reconstructor_precision: str = spec("text", "float16", choices=("float16", "float32"))
 
 
 @dataclass(frozen=True)

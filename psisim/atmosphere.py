@@ -8,6 +8,8 @@ projected out over the pupil when the scenario says so, as in the paper.
 
 from __future__ import annotations
 
+import math
+
 import hcipy
 import numpy as np
 
@@ -75,15 +77,31 @@ def remove_modes(phase: np.ndarray, basis: np.ndarray, weights: np.ndarray) -> n
     return phase - coefficients @ basis
 
 
+def bspline5_weights(fraction: float) -> np.ndarray:
+    """Weights of the six spline coefficients k = -2..3 around a sample at ``fraction`` in
+    [0, 1) past a whole pixel: the centred quintic B-spline beta5(fraction - k).
+
+    beta5(x) = (1/120) sum_{j=0}^{6} (-1)^j C(6, j) max(0, x + 3 - j)^5 (Unser 1999, "Splines:
+    a perfect fit for signal and image processing", eq. 4); they sum to 1.
+    """
+    x = fraction - np.arange(-2, 4)
+    total = np.zeros(6)
+    for j in range(7):
+        total += (-1) ** j * math.comb(6, j) * np.maximum(0.0, x + 3 - j) ** 5
+    return total / 120
+
+
 class CachedSplineAtmosphere(Atmosphere):
-    """The same layers and the same order-5 spline sub-pixel shift as HCIPy, with the spline
-    coefficients computed once per whole-pixel position instead of every step.
+    """The same layers and the same order-5 spline sub-pixel shift as HCIPy, evaluated as a
+    separable 6-tap filter on spline coefficients kept between whole-pixel moves.
 
     HCIPy shifts each layer with ``scipy.ndimage.affine_transform(screen, [1, 1], offset,
     mode='nearest', order=5)``, which pads the screen by 12 pixels (edge values), spline-filters it
-    and evaluates it. The filtering is most of the cost and only changes when the layer moves by a
-    whole pixel (every 30 steps for Keck at 8.8 m/s); here it is kept, and each step only
-    evaluates the spline at the new offset. The result is HCIPy's to round-off.
+    and evaluates the spline at every pixel plus the offset. The filtering only changes when the
+    layer moves by a whole pixel (every 10 steps for PSI-Red at 10 m/s): it is kept. The offset is
+    the same for every pixel, so the evaluation is a separable filter: six quintic B-spline
+    weights (`bspline5_weights`) along y, then six along x, on the coefficients around each
+    pixel. The result is HCIPy's to round-off (tested over extrusions).
     """
 
     interpolation = False
@@ -105,15 +123,19 @@ class CachedSplineAtmosphere(Atmosphere):
             self._coefficients[id(layer)] = cached
         pixel_centre = np.round(layer.center / grid.delta)
         offset = ((layer.center - pixel_centre * grid.delta) / grid.delta)[::-1] + self._PAD
-        shifted = ndimage.affine_transform(
-            cached[1],
-            [1, 1],
-            offset,
-            output_shape=tuple(grid.shape),
-            order=5,
-            mode="nearest",
-            prefilter=False,
-        )
+        rows, columns = grid.shape
+        shifted = cached[1]
+        for axis, (length, shift) in enumerate(zip((rows, columns), offset, strict=True)):
+            whole = math.floor(shift)
+            weights = bspline5_weights(shift - whole)
+            first = whole - 2  # the six coefficients around sample i: i + whole - 2 .. + 3
+            window = [slice(None), slice(None)]
+            filtered = None
+            for k, weight in enumerate(weights):
+                window[axis] = slice(first + k, first + k + length)
+                tap = weight * shifted[tuple(window)]
+                filtered = tap if filtered is None else filtered + tap
+            shifted = filtered
         return shifted.ravel() / wavelength
 
     def restore(self, state) -> None:

@@ -22,6 +22,8 @@ class Backend:
     xp: ModuleType
     _fft: ModuleType
     threads: int = 1
+    #: Whether hot loops use the compiled CPU kernels of `psisim.kernels` (else array operations).
+    kernels: bool = False
 
     def fft2(self, array, axes=(-2, -1)):
         """Forward 2-D FFT over the last two axes (batched over the others), unnormalised; it may
@@ -38,6 +40,26 @@ class Backend:
         else:
             array[...] = self._fft.fft(array, axis=axis)
         return array
+
+    def ifft_in_place(self, array, axis: int):
+        """Inverse 1-D FFT along ``axis``, normalised by 1/n like numpy's, into ``array``."""
+        if self.name == "cpu":
+            self._fft.c2c(
+                array, axes=(axis,), forward=False, inorm=2, nthreads=self.threads, out=array
+            )
+        else:
+            array[...] = self._fft.ifft(array, axis=axis)
+        return array
+
+    def fft_into(self, array, out, axis: int):
+        """Forward 1-D FFT of ``array`` along ``axis``, unnormalised, written into ``out`` (an
+        array of the same shape, any strides: a transposed view makes the transform write its
+        result transposed, which ducc0 does at little cost)."""
+        if self.name == "cpu":
+            self._fft.c2c(array, axes=(axis,), forward=True, nthreads=self.threads, out=out)
+        else:
+            out[...] = self._fft.fft(array, axis=axis)
+        return out
 
     def ifft2(self, array, axes=(-2, -1)):
         """Inverse 2-D FFT over the last two axes, normalised by 1/N like numpy's; it may
@@ -61,7 +83,7 @@ def make_backend(name: str = "cpu") -> Backend:
         import ducc0
         import numpy
 
-        return Backend("cpu", numpy, ducc0.fft, threads=os.cpu_count() or 1)
+        return Backend("cpu", numpy, ducc0.fft, threads=os.cpu_count() or 1, kernels=True)
     if name == "gpu":
         try:
             import cupy

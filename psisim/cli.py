@@ -85,6 +85,7 @@ def _bench(args: argparse.Namespace) -> int:
     from psisim.calibration import CalibrationStore, default_store_path
     from psisim.config import simulation_config
     from psisim.fast import FastEngine
+    from psisim.reconstructor import stream_seconds
 
     system = load_system(args.system)
     config = simulation_config(system, scenario_for(system, None))
@@ -94,13 +95,18 @@ def _bench(args: argparse.Namespace) -> int:
     calibrated = store.path("reconstructor", f"fast-{config.calibration_key}").exists()
     fast = FastEngine(config, store, calibrated=calibrated)
     fast_step, stages = time_steps(fast, args.steps)
+    floor_fft = fft_floor(fast)
+    floor_reconstructor = stream_seconds(fast.reconstructor)
     result = {
         "system": config.system,
         "steps": args.steps,
         "backend": fast.backend.name,
         "calibrated": calibrated,
+        "reconstructor_precision": config.reconstructor_precision,
         "fast_step_s": fast_step,
-        "floor_step_s": fft_floor(fast),
+        "floor_step_s": floor_fft + floor_reconstructor,
+        "floor_fft_s": floor_fft,
+        "floor_reconstructor_s": floor_reconstructor,
         "stages_s": stages,
     }
     if args.reference:
@@ -122,7 +128,12 @@ def _bench(args: argparse.Namespace) -> int:
         f"modulation steps, PSF and coronagraph every step) on {fast.backend.name}, "
         f"{reconstructor}"
     )
-    rows = [("fast step", fast_step), ("FFT floor", result["floor_step_s"])]
+    rows = [
+        ("fast step", fast_step),
+        ("floor", result["floor_step_s"]),
+        ("  floor FFTs", floor_fft),
+        ("  floor reconstructor", floor_reconstructor),
+    ]
     if args.reference:
         rows.append(("reference step", result["reference_step_s"]))
     rows += [(f"  fast {name}", value) for name, value in stages.items()]
@@ -132,6 +143,51 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"{'speedup':<22} {result['speedup']:10.1f} x")
     print(f"{'fast / floor':<22} {result['fast_over_floor']:10.2f}")
     print(f"{'peak memory':<22} {result['peak_rss_gb']:10.2f} GB")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    from psidesign.definitions import split_overrides
+    from psidesign.scenario import scenario_for
+    from psidesign.system import load_system
+    from psisim.bench import peak_rss_gb
+    from psisim.calibration import CalibrationStore, default_store_path
+    from psisim.config import simulation_config
+    from psisim.engine import engine_class
+
+    system_overrides, scenario_overrides = split_overrides(args.overrides)
+    system = load_system(args.system, system_overrides)
+    config = simulation_config(system, scenario_for(system, None, scenario_overrides))
+    engine_type = engine_class(args.engine)
+    engine_type.check_memory(config)
+    store = CalibrationStore(args.calibration_dir or default_store_path())
+    update, close = _progress_bar(None, f"{config.system} calibration")
+    start = time.perf_counter()
+    try:
+        engine = engine_type(config, store, progress=update)
+    finally:
+        close()
+    result = {
+        "system": config.system,
+        "engine": engine.name,
+        "key": f"{engine.name}-{engine.calibration_key}",
+        "from_store": engine.calibration_reused,
+        "interaction_method": engine.interaction_method,
+        "modes": engine.actuator_count,
+        "slopes": int(engine.wfs.reference_slopes.size),
+        "calibration_s": time.perf_counter() - start,
+        "peak_rss_gb": peak_rss_gb(),
+        "store": str(store.root),
+    }
+    if args.format == "json":
+        print(json.dumps(result, indent=2))
+    else:
+        for name, value in result.items():
+            shown = f"{value:.2f}" if isinstance(value, float) else value
+            print(f"{name:<20} {shown}")
     return 0
 
 
@@ -336,6 +392,24 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--format", choices=("table", "json"), default="table")
     bench.set_defaults(run=_bench)
 
+    calibrate = commands.add_parser(
+        "calibrate",
+        help="build (or find in the store) the calibration a run of this definition needs",
+    )
+    add_system_options(calibrate)
+    calibrate.add_argument(
+        "--engine", choices=ENGINES, default="fast", help="engine calibrated (default: fast)"
+    )
+    calibrate.add_argument(
+        "--calibration-dir",
+        metavar="DIR",
+        help="calibration store (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
+    )
+    calibrate.add_argument(
+        "--format", choices=("table", "json"), default="table", help="output (default: table)"
+    )
+    calibrate.set_defaults(run=_calibrate)
+
     exposure_help = "exposure [s] (default: the scenario's, else the whole run)"
     contrast = commands.add_parser(
         "contrast", help="student-t raw contrast curves of a run's exposures, and their median"
@@ -425,7 +499,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"psisim: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"psisim: interrupted; continue with --resume --out {args.out}", file=sys.stderr)
+        out = getattr(args, "out", None)
+        hint = f"; continue with --resume --out {out}" if args.run is _run else ""
+        print(f"psisim: interrupted{hint}", file=sys.stderr)
         return 130
 
 

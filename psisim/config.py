@@ -69,6 +69,8 @@ class SimulationConfig:
     checkpoint_interval: float  # s
     exposure: float | None = None  # s, of the exposures contrast curves are computed on
     optics_oversampling: int = 1  # optics samples per WFS detector pixel across
+    interaction: str = "push-pull"  # how the interaction matrix is measured: or "jacobian"
+    reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
 
     @property
     def steps(self) -> int:
@@ -140,6 +142,7 @@ class SimulationConfig:
             "probe_fraction",
             "rcond",
             "optics_oversampling",
+            "interaction",
         )
         return _hash({key: getattr(self, key) for key in keys} | {"engine": ENGINE_VERSION})
 
@@ -258,6 +261,8 @@ def simulation_config(
         checkpoint_interval=float(simulation.checkpoint_interval.to_value(u.s)),
         exposure=_seconds(scenario.exposure),
         optics_oversampling=simulation.optics_oversampling,
+        interaction=simulation.interaction,
+        reconstructor_precision=simulation.reconstructor_precision,
     )
 
 

@@ -12,6 +12,7 @@ compute the DM surface, the WFS frames and the science images (`surface`, `frame
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import defaultdict
@@ -23,7 +24,7 @@ from psidesign.errors import DesignError
 from psisim import pupils
 from psisim.aberrations import Aberrations
 from psisim.atmosphere import Atmosphere, remove_modes
-from psisim.calibration import CalibrationStore, calibrate
+from psisim.calibration import CalibrationStore, calibrate, push_pull_columns
 from psisim.config import SimulationConfig, available_memory_bytes
 from psisim.deformable_mirror import make_deformable_mirror
 
@@ -74,6 +75,8 @@ class Engine:
 
     name = "engine"
     calibration_batch = 1
+    #: How the interaction matrix is measured (see `interaction_columns`).
+    interaction_method = "push-pull"
 
     reconstructor_dtype = np.float64
 
@@ -94,27 +97,27 @@ class Engine:
         self.deformable_mirror = make_deformable_mirror(config, self.pupil_grid, self.aperture)
         self.influence = self.deformable_mirror.influence_functions.transformation_matrix.tocsr()
         self._build_optics()
+        self.calibration_key = dataclasses.replace(
+            config, interaction=self.interaction_method
+        ).calibration_key
         if calibrated:
-            self.reconstructor, self.wfs.reference_slopes, self.calibration_reused = calibrate(
-                config,
-                self.calibration_frames,
-                self.wfs.raw_slopes,
+            matrix, self.wfs.reference_slopes, self.calibration_reused = calibrate(
+                self.interaction_columns,
+                self.flat_slopes,
                 self.actuator_count,
+                config.rcond,
                 store,
-                f"{self.name}-{config.calibration_key}",
-                batch=self.calibration_batch,
+                f"{self.name}-{self.calibration_key}",
+                batches=self.calibration_batches,
                 inverse=self.inverse,
                 progress=progress,
             )
         else:  # for timing only: a reconstructor of the right shape, all zeros
-            self.wfs.reference_slopes = self.wfs.raw_slopes(
-                self.calibration_frames(np.zeros((1, self.actuator_count)))[0]
-            )
-            self.reconstructor = np.empty(
-                (self.actuator_count, self.wfs.reference_slopes.size), self.reconstructor_dtype
-            )
-            self.reconstructor.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
+            self.wfs.reference_slopes = self.flat_slopes()
+            matrix = np.empty((self.actuator_count, self.wfs.reference_slopes.size), np.float32)
+            matrix.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
             self.calibration_reused = False
+        self.reconstructor = self.loop_reconstructor(matrix)
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.layers) + 2)
         self.atmosphere = self._make_atmosphere(seeds[:-2])
         segments = (
@@ -179,6 +182,26 @@ class Engine:
         """WFS frames of DM shapes alone (the DM reflects: twice its surface)."""
         return self.frames(np.array([2 * self.surface(a) for a in actuators]))
 
+    def flat_slopes(self) -> np.ndarray:
+        """Raw slopes of a flat wavefront (the reference the loop subtracts)."""
+        return self.wfs.raw_slopes(self.calibration_frames(np.zeros((1, self.actuator_count)))[0])
+
+    def calibration_batches(self) -> list[np.ndarray]:
+        """Actuator indices measured together, ``calibration_batch`` at a time."""
+        count, size = self.actuator_count, self.calibration_batch
+        return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+
+    def interaction_columns(self, indices: np.ndarray) -> np.ndarray:
+        """Interaction-matrix columns of actuators, (slopes, len(indices)), by push-pull."""
+        probe = self.config.probe_fraction * self.config.wfs_wavelength
+        return push_pull_columns(
+            self.calibration_frames, self.wfs.raw_slopes, indices, self.actuator_count, probe
+        )
+
+    def loop_reconstructor(self, matrix: np.ndarray):
+        """The reconstructor as the loop reads it (the calibrated matrix, here as it is)."""
+        return matrix
+
     def surface(self, actuators: np.ndarray) -> np.ndarray:
         """DM surface [m] for actuator strokes [m]."""
         return self.influence @ actuators
@@ -198,7 +221,7 @@ class Engine:
             image = self.frames(opd[None, :])[0]
             slopes = self.wfs.slopes(image, self.noise_rng if self.photon_noise else None)
         with timer("reconstruct"):
-            command = self.reconstructor @ slopes.astype(self.reconstructor.dtype)
+            command = self.reconstructor @ slopes.astype(self.reconstructor_dtype)
             self.pending.append(-config.gain * command)
         with timer("psf"):
             psf = self.psf(opd)

@@ -30,23 +30,64 @@ from psisim.config import SimulationConfig
 from psisim.engine import Engine
 from psisim.fraunhofer import FraunhoferFFT
 from psisim.pyramid import PyramidWFS, bin_to_detector
+from psisim.reconstructor import loop_reconstructor
 from psisim.science_camera import ScienceCamera
+from psisim.symmetry import MirrorSymmetry
 
 
 def estimate_memory_bytes(config: SimulationConfig, batch: int = 4) -> int:
-    """Peak memory of the fast engine, calibration included: the float32 interaction matrix,
-    the float64 normal matrix, the float32 reconstructor, and the batched pyramid arrays."""
+    """Peak memory of the fast engine, calibration included: the float32 interaction matrix and
+    reconstructor, the float64 normal matrix (twice, while it is made symmetric) and its row
+    blocks, and the pyramid's work arrays (the focal fields, the row and column passes of a
+    chunk, and the linearisation point's column transforms)."""
     slopes, actuators = config.matrix_shape_estimate
-    matrices = 4 * slopes * actuators * 2 + 8 * actuators**2 + 8 * 4096 * actuators * 2
+    matrices = 4 * slopes * actuators * 2 + 16 * actuators**2 + 8 * 4096 * actuators * 2
     focal = (3 * config.optics_px) ** 2
-    pyramid = 8 * focal * config.modulation_steps * (2 * batch + 1) * 2
+    kept = (2 * config.pupil_px * config.optics_oversampling) ** 2
+    pyramid = 8 * batch * (2 * focal + 2 * FastPyramid.chunk_bytes / 8 + 4 * focal)
+    pyramid += 8 * config.modulation_steps * kept
     return int(matrices + pyramid + 512 * 1024**2)
 
 
-class FastPyramid(PyramidWFS):
-    """The modulated pyramid as one forward and one batched FFT (see the module docstring)."""
+def separable_factors(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row factors of masks that are outer products, shape (K, M, M) ->
+    (K, M) and (K, M) with masks[k] = outer(columns[k], rows[k]).
 
-    def __init__(self, config, pupil_grid, backend: Backend):
+    HCIPy's shifted pyramids are: the 4-sided pyramid's surface is (|x - x_k| + |y - y_k|)
+    times a constant, even supersampled (a pixel average of a sum of a function of x and one of
+    y), so its phase factor is a function of y times a function of x. Checked, not assumed.
+    """
+    masks = np.asarray(masks, np.complex128)
+    y0, x0 = np.unravel_index(np.argmax(np.abs(masks[0])), masks[0].shape)
+    rows = masks[:, y0, :] / masks[:, y0, x0][:, None]  # r(x0) = 1: equal shifts, equal rows
+    columns = masks[:, :, x0]
+    error = np.max(np.abs(masks - columns[:, :, None] * rows[:, None, :]))
+    if error > 1e-9 * np.max(np.abs(masks)):
+        raise ValueError(f"masks are not separable (outer-product error {error:.2e})")
+    return columns, rows
+
+
+class FastPyramid(PyramidWFS):
+    """The modulated pyramid, HCIPy's shifted-mask method, as separable passes of 1-D FFTs.
+
+    Each modulation position k multiplies the focal field (times the field stop and the two
+    transforms' phase ramps, common to all k) by its shifted pyramid, c_k(y) r_k(x). The 2-D
+    transform to the detector is done as row transforms, which only need r_k: positions with
+    the same x shift share them (13 for 24 positions on a circle), then column transforms of
+    each position, times c_k(y), on the detector columns kept only. |E|^2 is summed over the
+    positions on the detector rows kept. ``detector_region`` = ``pupils`` keeps the rows and
+    columns of the four pupil images (all that the slopes read; the rest of the frame is zero),
+    ``all`` the whole frame. The frames equal the 2-D shifted-mask transforms to float32
+    round-off (tested).
+
+    `linear_image_of_fields` gives the first-order change of the frame for a change of the
+    pupil field around the field of `set_linearisation_point`, for the Jacobian calibration.
+    """
+
+    #: Bytes of row transforms computed at a time (they then stay in the processor's cache).
+    chunk_bytes = 16 * 1024**2
+
+    def __init__(self, config, pupil_grid, backend: Backend, detector_region: str = "pupils"):
         super().__init__(config, pupil_grid, fast_modulation_method=True)
         self.backend = backend
         xp = backend.xp
@@ -56,10 +97,6 @@ class FastPyramid(PyramidWFS):
             hcipy.Field(np.ones(focal_grid.size, complex), focal_grid), wavelength
         )
         spatial_filter = np.asarray(sensor.spatial_filter.forward(unit).electric_field)
-        # HCIPy keeps the shifted pyramids of its fast method in this (private) list.
-        pyramids = [
-            np.asarray(a.forward(unit).electric_field) for a in self.optics._pyramid_apodizers
-        ]
         self.to_focal = FraunhoferFFT(pupil_grid, focal_grid, wavelength, backend)
         to_detector = FraunhoferFFT(focal_grid, self.output_grid, wavelength, backend)
         if to_detector.size != self.to_focal.size:
@@ -68,33 +105,200 @@ class FastPyramid(PyramidWFS):
         ramps = backend.to_numpy(self.to_focal.output_ramp) * backend.to_numpy(
             to_detector.input_ramp
         )
-        masks = np.array([(p * spatial_filter).reshape(size, size) for p in pyramids]) * ramps
-        self.masks = xp.asarray(masks, dtype=np.complex64)
+        self._common = xp.asarray(spatial_filter.reshape(size, size) * ramps, np.complex64)
+        # HCIPy keeps the shifted pyramids of its fast method in this (private) list.
+        pyramids = np.array(
+            [
+                np.asarray(a.forward(unit).electric_field).reshape(size, size)
+                for a in self.optics._pyramid_apodizers
+            ]
+        )
+        columns, rows = separable_factors(pyramids)
+        distinct, groups = _distinct_rows(rows)
+        order = np.argsort(groups, kind="stable")  # positions sharing row transforms together
+        self._groups = groups[order]
+        self._row_factors = xp.asarray(distinct, np.complex64)
+        self._column_factors = xp.asarray(columns[order], np.complex64)
         gain = abs(complex(backend.to_numpy(to_detector.output_ramp)[0, 0])) ** 2
         pixel_area = float(np.mean(self.output_grid.weights))
         self._scale = gain * pixel_area / len(pyramids)
-        self._detector = self.output_grid.shape[0]
-        self._buffers = {}
+        self._set_region(detector_region)
+        self._linearisation = None
+        self._work = {}
+
+    def _set_region(self, region: str) -> None:
+        """The detector rows and columns computed, as bands of equal length (at the optics'
+        sampling): the four pupil images' (``pupils``) or the whole frame (``all``)."""
+        b, n = self.config.optics_oversampling, self.output_grid.shape[0]
+        if region == "pupils":
+            origins = np.array(self.pupil_origins())
+            self._row_starts, self._column_starts = (
+                b * np.unique(origins[:, axis]) for axis in (0, 1)
+            )
+            self._band = b * self.config.pupil_px
+        elif region == "all":
+            self._row_starts = self._column_starts = np.array([0])
+            self._band = n
+        else:
+            raise ValueError(f"unknown detector region {region!r}")
+        self._rows, self._columns = (
+            np.concatenate([np.arange(first, first + self._band) for first in starts])
+            for starts in (self._row_starts, self._column_starts)
+        )
+        detector = n // b
+        rows, columns = self._rows[::b] // b, self._columns[::b] // b
+        self._frame_index = (rows[:, None] * detector + columns[None, :]).ravel()
+        self._detector_pixels = detector**2
+
+    @property
+    def masks(self):
+        """The 2-D shifted-pyramid masks (K, M, M) the passes factor (for the FFT floor and
+        tests; never formed in the loop)."""
+        xp = self.backend.xp
+        return (
+            self._common[None]
+            * self._column_factors[:, :, None]
+            * self._row_factors[self._groups][:, None, :]
+        ).astype(xp.complex64)
+
+    def _work_arrays(self, batch: int) -> dict:
+        """The work arrays of the passes for a batch size (made once, reused every frame)."""
+        work = self._work.get(batch)
+        if work is None:
+            xp, size = self.backend.xp, self.to_focal.size
+            per_chunk = max(1, self.chunk_bytes // (8 * size * size * batch))
+            per_chunk = min(per_chunk, len(self._row_factors))
+            chunks = [
+                (first, min(first + per_chunk, len(self._row_factors)))
+                for first in range(0, len(self._row_factors), per_chunk)
+            ]
+            positions = [
+                np.flatnonzero((self._groups >= first) & (self._groups < last))
+                for first, last in chunks
+            ]
+            most = max(len(p) for p in positions)
+            work = self._work[batch] = {
+                "chunks": list(zip(chunks, positions, strict=True)),
+                "rows": xp.empty((batch, per_chunk, size, size), np.complex64),
+                "transposed": xp.empty((batch, per_chunk, size, size), np.complex64),
+                "columns": xp.empty((batch, most, self._columns.size, size), np.complex64),
+                "power": xp.empty((batch, self._columns.size, self._rows.size), np.float32),
+            }
+        return work
+
+    def _modulation_passes(self, fields, accumulate):
+        """Run the passes for pupil fields (B, N, N), handing each chunk of positions' column
+        transforms (B, P, columns kept, M) to ``accumulate(transforms, positions, power)``, with
+        ``power`` (B, columns kept, rows kept); returns the frames."""
+        xp, backend = self.backend.xp, self.backend
+        batch = len(fields)
+        work = self._work_arrays(batch)
+        focal = self.to_focal.transform_padded(fields)
+        xp.multiply(focal, self._common, out=focal)
+        power = work["power"]
+        power.fill(0)
+        for (first, last), positions in work["chunks"]:
+            rows = work["rows"][:, : last - first]
+            self._multiply_rows(focal, first, last, rows)
+            transposed = work["transposed"][:, : last - first]  # (B, G, column, y)
+            backend.fft_into(rows, xp.swapaxes(transposed, 2, 3), axis=3)
+            transforms = work["columns"][:, : len(positions)]
+            self._gather_columns(transposed, self._groups[positions] - first, positions, transforms)
+            backend.fft_in_place(transforms, axis=3)
+            accumulate(transforms, positions, power)
+        binned = bin_to_detector(
+            xp.swapaxes(power, 1, 2).reshape(batch, -1).astype(np.float64) * self._scale,
+            self.config.optics_oversampling,
+            xp,
+            shape=(self._rows.size, self._columns.size),
+        )
+        frames = xp.zeros((batch, self._detector_pixels))
+        frames[:, self._frame_index] = binned
+        return frames
+
+    def _multiply_rows(self, focal, first, last, out):
+        """The row pass's inputs (B, G, M, M): the focal field times row factors first:last."""
+        if self.backend.kernels:
+            from psisim import kernels
+
+            kernels.multiply_rows(focal, self._row_factors[first:last], out)
+        else:
+            self.backend.xp.multiply(
+                focal[:, None], self._row_factors[None, first:last, None, :], out=out
+            )
+
+    def _gather_columns(self, rows, groups, positions, out):
+        """Each position's row transforms (``rows``: B, G, column, y) on the kept columns times
+        c_k(y), into ``out`` (B, P, columns kept, M)."""
+        factors = self._column_factors[positions]
+        if self.backend.kernels:
+            from psisim import kernels
+
+            kernels.gather_columns(rows, groups, self._column_starts, self._band, factors, out)
+        else:
+            out[...] = rows[:, groups][:, :, self._columns] * factors[None, :, None, :]
+
+    def _add_power(self, transforms, positions, power):
+        if self.backend.kernels:
+            from psisim import kernels
+
+            kernels.add_power(transforms, self._row_starts, self._band, power)
+        else:
+            kept = transforms[..., self._rows]
+            power += (kept.real**2 + kept.imag**2).sum(axis=1)
 
     def image_of_fields(self, fields):
         """Noiseless frames of pupil fields, shape (B, N, N) -> (B, pixels), on the backend."""
-        xp, n = self.backend.xp, self._detector
-        focal = self.to_focal.transform_padded(fields)
-        buffer = self._buffers.get(len(fields))
-        if buffer is None:  # one work array per batch size, reused every frame
-            buffer = xp.empty((len(fields), *self.masks.shape), dtype=np.complex64)
-            self._buffers[len(fields)] = buffer
-        xp.multiply(focal[:, None, :, :], self.masks[None], out=buffer)
-        # The 2-D FFT as rows then columns, the columns only for the n x n detector kept.
-        self.backend.fft_in_place(buffer, axis=3)
-        self.backend.fft_in_place(buffer[..., :n], axis=2)
-        # |E|^2 summed over the modulation: square the (real, imaginary) pairs in place.
-        pairs = buffer.view(np.float32)[:, :, :n, : 2 * n]
-        xp.square(pairs, out=pairs)
-        summed = pairs.sum(axis=1)  # over the modulation
-        power = summed[..., 0::2] + summed[..., 1::2]
-        power = (power * self._scale).reshape(len(fields), n * n).astype(xp.float64)
-        return bin_to_detector(power, self.config.optics_oversampling, xp)
+        return self._modulation_passes(fields, self._add_power)
+
+    def set_linearisation_point(self, field) -> None:
+        """Keep the column transforms of a pupil field (N, N) on the kept rows, for
+        `linear_image_of_fields`."""
+        kept = []
+
+        def keep(transforms, positions, power):
+            kept.append(transforms[0][..., self._rows].copy())
+
+        self._modulation_passes(field[None], keep)
+        self._linearisation = self.backend.xp.concatenate(kept)
+
+    def linear_image_of_fields(self, changes):
+        """First-order change of the frames for changes dE of the pupil field around the field
+        of `set_linearisation_point`, shape (B, N, N) -> (B, pixels): the modulation sum of
+        2 Re(conj(E_k) dE_k), with E_k and dE_k the detector fields of position k."""
+        reference = self._linearisation
+
+        def add(transforms, positions, power):
+            if self.backend.kernels:
+                from psisim import kernels
+
+                kernels.add_linear_power(
+                    transforms, reference[positions], self._row_starts, self._band, power
+                )
+            else:
+                kept = transforms[..., self._rows]
+                origin = reference[positions][None]
+                power += 2 * (origin.real * kept.real + origin.imag * kept.imag).sum(axis=1)
+
+        return self._modulation_passes(changes, add)
+
+
+def _positions_in(order: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """For each of ``indices``, its position in ``order`` (the same set of values)."""
+    where = {int(value): position for position, value in enumerate(order)}
+    return np.array([where[int(value)] for value in indices])
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct row factors (to 1e-9) and, for each position, the index of its own."""
+    distinct, groups = [], []
+    for row in rows:
+        match = next((g for g, d in enumerate(distinct) if np.max(np.abs(d - row)) < 1e-9), None)
+        if match is None:
+            distinct.append(row)
+            match = len(distinct) - 1
+        groups.append(match)
+    return np.array(distinct), np.array(groups)
 
 
 class FastVortex:
@@ -115,6 +319,7 @@ class FastVortex:
         self._transfer = xp.asarray(
             np.fft.ifftshift(np.asarray(masks[0]).reshape(coarse.shape)), dtype=np.complex64
         )
+        self._padded = xp.zeros((self._size, self._size), dtype=np.complex64)
         x = np.unique(np.asarray(pupil_grid.x))
         dx = float(pupil_grid.delta[0])
         self._levels = []
@@ -132,10 +337,17 @@ class FastVortex:
 
     def __call__(self, field):
         """Lyot-plane field for a pupil field of shape (N, N)."""
-        xp, backend = self.backend.xp, self.backend
-        padded = xp.zeros((self._size, self._size), dtype=np.complex64)
-        padded[self._cut, self._cut] = field
-        lyot = backend.ifft2(backend.fft2(padded) * self._transfer)[self._cut, self._cut]
+        xp, backend, cut = self.backend.xp, self.backend, self._cut
+        padded = self._padded
+        padded[...] = 0
+        padded[cut, cut] = field
+        # The coarse filter as pruned FFTs: along x over the N non-zero rows only, along y over
+        # all; back along y over all, then along x over the N rows kept only.
+        backend.fft_in_place(padded[cut], axis=1)
+        backend.fft_in_place(padded, axis=0)
+        xp.multiply(padded, self._transfer, out=padded)
+        backend.ifft_in_place(padded, axis=0)
+        lyot = backend.ifft_in_place(padded[cut], axis=1)[:, cut].copy()
         for forward, mask, backward in self._levels:
             focal = (forward @ field @ forward.T) * mask
             lyot = lyot + backward @ focal @ backward.T
@@ -188,6 +400,10 @@ class FastEngine(Engine):
         self.backend = backend or make_backend("cpu")
         super().__init__(config, store, progress, calibrated)
 
+    @property
+    def interaction_method(self) -> str:
+        return self.config.interaction
+
     def _build_optics(self) -> None:
         xp = self.backend.xp
         self.wfs = FastPyramid(self.config, self.pupil_grid, self.backend)
@@ -197,6 +413,60 @@ class FastEngine(Engine):
         self._amplitude = xp.asarray(amplitude, dtype=np.float32)
         self._influence = self.influence.astype(np.float32)
         self._science_opd = self._science_cache = None  # see _science_field
+        self._symmetry = None  # found when the Jacobian calibration needs it
+
+    def loop_reconstructor(self, matrix):
+        return loop_reconstructor(matrix, self.config.reconstructor_precision)
+
+    # --- the Jacobian calibration --------------------------------------------------------------
+
+    def _prepare_jacobian(self) -> None:
+        """The linearisation point (a flat wavefront) and the mirror symmetry of the system."""
+        flat = self._amplitude.reshape(self.pupil_grid.shape).astype(np.complex64)
+        self.wfs.set_linearisation_point(flat)
+        self._flat_frame = self.backend.to_numpy(self.wfs.image_of_fields(flat[None]))[0]
+        detector = 2 * self.config.pupil_separation_px
+        self._symmetry = MirrorSymmetry.of(
+            tuple(self.pupil_grid.shape),
+            self.aperture,
+            self.influence,
+            self._flat_frame,
+            (detector, detector),
+            self.config.pixels_per_actuator,
+        )
+
+    def calibration_batches(self):
+        if self.config.interaction != "jacobian":
+            return super().calibration_batches()
+        self._prepare_jacobian()
+        if self._symmetry is None:
+            return super().calibration_batches()
+        return self._symmetry.batches(self.calibration_batch)
+
+    def interaction_columns(self, indices):
+        """Columns by push-pull, or as the Jacobian of the slopes at a flat wavefront: the
+        first-order change of the frame for each actuator's change of phase, (4 pi / lambda) x
+        its influence function (the DM reflects), through the linearised pyramid
+        (`FastPyramid.linear_image_of_fields`) and the quotient rule of the slopes
+        (`PyramidWFS.slopes_derivative`). With the system's mirror symmetry, each orbit's
+        first actuator's frame gives the others' mirrored (`psisim.symmetry`)."""
+        if self.config.interaction != "jacobian":
+            return super().interaction_columns(indices)
+        if self._symmetry is None:
+            frames = self._linear_frames(indices)
+        else:
+            order, frames = self._symmetry.expand(indices, self._linear_frames)
+            frames = frames[_positions_in(order, indices)]
+        return self.wfs.slopes_derivative(self._flat_frame, frames)
+
+    def _linear_frames(self, indices) -> np.ndarray:
+        """First-order frame changes per metre of stroke of actuators, (len(indices), pixels)."""
+        xp = self.backend.xp
+        wavenumber = np.float32(4 * np.pi / self.config.wfs_wavelength)
+        influence = xp.asarray(self._influence[:, indices].toarray().T)
+        changes = (1j * wavenumber) * influence * self._amplitude
+        changes = changes.reshape(len(indices), *self.pupil_grid.shape).astype(np.complex64)
+        return self.backend.to_numpy(self.wfs.linear_image_of_fields(changes))
 
     def _make_atmosphere(self, seeds):
         return CachedSplineAtmosphere(

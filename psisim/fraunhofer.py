@@ -44,6 +44,7 @@ class FraunhoferFFT:
                 f"grids need lambda / (dx du) to be a whole number >= both sizes, got {points}"
             )
         self.backend, self.dtype = backend, dtype
+        self._buffers = {}
         self.input_size, self.output_size = input_size, output_size
         m = self.size
         n, k = np.arange(input_size), np.arange(output_size)
@@ -54,18 +55,34 @@ class FraunhoferFFT:
         self.input_ramp = xp.asarray(np.outer(ramp_in, ramp_in), dtype=dtype)
         self.output_ramp = xp.asarray(constant * np.outer(ramp_out, ramp_out), dtype=dtype)
 
-    def transform_padded(self, field):
-        """FFT of the ramped, zero-padded input, all M x M points, without the output ramp."""
-        xp = self.backend.xp
+    def _transformed_rows(self, field):
+        """The ramped input zero-padded to M x M, transformed along x over its N_in non-zero
+        rows (the other rows are zeros, and so are their transforms). A work array reused for
+        each shape, its zero padding restored on every call."""
+        xp, n = self.backend.xp, self.input_size
         shape = (*field.shape[:-2], self.size, self.size)
-        padded = xp.zeros(shape, dtype=self.dtype)
-        xp.multiply(field, self.input_ramp, out=padded[..., : self.input_size, : self.input_size])
-        return self.backend.fft2(padded)
+        padded = self._buffers.get(shape)
+        if padded is None:
+            padded = self._buffers[shape] = xp.zeros(shape, dtype=self.dtype)
+        else:
+            padded[..., n:, :] = 0
+            padded[..., :n, n:] = 0
+        xp.multiply(field, self.input_ramp, out=padded[..., :n, :n])
+        self.backend.fft_in_place(padded[..., :n, :], axis=-1)
+        return padded
+
+    def transform_padded(self, field):
+        """FFT of the ramped, zero-padded input, all M x M points, without the output ramp (a
+        work array, overwritten by the next call)."""
+        return self.backend.fft_in_place(self._transformed_rows(field), axis=-2)
 
     def __call__(self, field):
-        """Propagate fields of shape (..., N_in, N_in) to (..., N_out, N_out)."""
+        """Propagate fields of shape (..., N_in, N_in) to (..., N_out, N_out); the transforms
+        along y run over the N_out output columns kept only."""
         n = self.output_size
-        return self.transform_padded(field)[..., :n, :n] * self.output_ramp
+        padded = self._transformed_rows(field)
+        self.backend.fft_in_place(padded[..., :n], axis=-2)
+        return padded[..., :n, :n] * self.output_ramp
 
 
 def _axis(grid) -> tuple[int, float, float]:

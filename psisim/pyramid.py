@@ -21,6 +21,10 @@ import math
 import hcipy
 import numpy as np
 
+#: The slopes as signed sums of the pupil images A, B, C, D: s_x = A + D - B - C,
+#: s_y = A + B - C - D (paper section 3.1), before normalisation.
+_SLOPE_SIGNS = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]])
+
 
 def make_output_grid(config) -> hcipy.Grid:
     """The pyramid's output grid at the optics' sampling: square, twice the pupil separation
@@ -30,14 +34,16 @@ def make_output_grid(config) -> hcipy.Grid:
     return hcipy.make_pupil_grid(size, size * pixel)
 
 
-def bin_to_detector(images, oversampling: int, xp=np):
-    """Sum b x b blocks of flat square output images (B, (n b)^2) into detector frames (B, n^2)."""
+def bin_to_detector(images, oversampling: int, xp=np, shape: tuple[int, int] | None = None):
+    """Sum b x b blocks of flat images (B, rows x columns) into detector frames; ``shape`` is
+    (rows, columns) at the optics' sampling, square when not given."""
     if oversampling == 1:
         return images
-    count, side = len(images), math.isqrt(images.shape[1])
-    n = side // oversampling
-    blocks = images.reshape(count, n, oversampling, n, oversampling)
-    return xp.sum(blocks, axis=(2, 4)).reshape(count, n * n)
+    count = len(images)
+    rows, columns = shape or (math.isqrt(images.shape[1]),) * 2
+    b = oversampling
+    blocks = images.reshape(count, rows // b, b, columns // b, b)
+    return xp.sum(blocks, axis=(2, 4)).reshape(count, -1)
 
 
 class PyramidWFS:
@@ -72,19 +78,27 @@ class PyramidWFS:
         self._indices = self._subaperture_indices()
         self.reference_slopes = None
 
+    def pupil_origins(self) -> list[tuple[int, int]]:
+        """Detector pixel (row, column) of the first corner of the ``pupil_px`` square cut around
+        each of the four pupil images A, B, C, D."""
+        n, size = 2 * self.config.pupil_separation_px, self.config.pupil_px
+        half = (size - 1) / 2
+        origins = []
+        for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+            x0 = round((n - 1) / 2 + sx * self.config.pupil_separation_px / 2 - half)
+            y0 = round((n - 1) / 2 + sy * self.config.pupil_separation_px / 2 - half)
+            origins.append((y0, x0))
+        return origins
+
     def _subaperture_indices(self) -> np.ndarray:
         """Flat detector indices of the valid sub-apertures (a circle of ``pupil_px`` diameter)
         in each of the four pupil images A, B, C, D; shape (4, n)."""
         n, size = 2 * self.config.pupil_separation_px, self.config.pupil_px
-        half = (size - 1) / 2
         inside = self._valid_subapertures()
         index = np.arange(n * n).reshape(n, n)
-        indices = []
-        for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
-            x0 = round((n - 1) / 2 + sx * self.config.pupil_separation_px / 2 - half)
-            y0 = round((n - 1) / 2 + sy * self.config.pupil_separation_px / 2 - half)
-            indices.append(index[y0 : y0 + size, x0 : x0 + size][inside])
-        return np.array(indices)
+        return np.array(
+            [index[y0 : y0 + size, x0 : x0 + size][inside] for y0, x0 in self.pupil_origins()]
+        )
 
     def image(self, wavefront: hcipy.Wavefront) -> np.ndarray:
         """Noiseless frame: the fraction of the input power on each detector pixel, averaged over
@@ -119,13 +133,24 @@ class PyramidWFS:
         With ``rng``, the intensities are first turned into photon counts for the configured
         photons per frame (Poisson noise drawn only for the pixels the slopes use).
         """
-        a, b, c, d = intensities = self._pupil_intensities(image)
+        intensities = self._pupil_intensities(image)
         if rng is not None:
-            a, b, c, d = rng.poisson(intensities * self.config.photons_per_frame).astype(float)
-        total = np.mean(a + b + c + d)
+            intensities = rng.poisson(intensities * self.config.photons_per_frame).astype(float)
+        total = np.mean(intensities.sum(axis=0))
         if total <= 0:
             return np.zeros(2 * self._indices.shape[1])
-        return np.concatenate(((a + d - b - c) / total, (a + b - c - d) / total))
+        return (_SLOPE_SIGNS @ intensities).ravel() / total
+
+    def slopes_derivative(self, image: np.ndarray, changes: np.ndarray) -> np.ndarray:
+        """First-order change of `raw_slopes` (noiseless) at ``image`` for changes of the image,
+        shape (B, pixels) -> (slopes, B): the quotient rule on s = (signs . I) / <sum I>."""
+        intensities = self._pupil_intensities(image)
+        total = np.mean(intensities.sum(axis=0))
+        difference = np.moveaxis(np.asarray(changes)[:, self._indices], 0, -1)  # (4, n, B)
+        change_of_total = np.mean(difference.sum(axis=0), axis=0)  # (B,)
+        numerator = (_SLOPE_SIGNS @ intensities).ravel()[:, None]
+        change = np.tensordot(_SLOPE_SIGNS, difference, axes=(1, 0)).reshape(-1, len(changes))
+        return change / total - numerator * change_of_total / total**2
 
     def slopes(self, image: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Slopes with the flat-wavefront reference and each axis's mean removed."""

@@ -1,5 +1,7 @@
 """The fast engine against the reference: each optical component, then the closed loop."""
 
+import dataclasses
+
 import hcipy
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ from psisim.atmosphere import Atmosphere, CachedSplineAtmosphere
 from psisim.backend import make_backend
 from psisim.calibration import CalibrationStore, tikhonov_inverse
 from psisim.config import simulation_config
-from psisim.fast import FastEngine, FastPyramid, FastVortex
+from psisim.fast import FastEngine, FastPyramid, FastVortex, separable_factors
 from psisim.fraunhofer import FraunhoferFFT
 from psisim.pyramid import PyramidWFS
 from psisim.reference import ReferenceEngine
@@ -69,16 +71,54 @@ def keck_pyramids():
 
 
 @pytest.mark.parametrize("oversampling", [1, 2])
-def test_fast_pyramid_equals_hcipys_shifted_mask_pyramid(oversampling):
+def test_separable_pyramid_equals_hcipys_shifted_mask_pyramid(oversampling):
+    # The separable row and column passes against HCIPy's 2-D shifted-mask transforms, over the
+    # whole frame (detector_region="all") and, as the loop computes it, over the four pupil
+    # squares (detector_region="pupils": all the slopes read; zero elsewhere).
     overrides = [f"simulation.optics_oversampling={oversampling}"]
     config, grid, wavefront = _pyramid_inputs(_config(overrides))
     assert grid.shape[0] == oversampling * config.pupil_px
     shifted = PyramidWFS(config, grid, fast_modulation_method=True).image(wavefront)
-    fast = FastPyramid(config, grid, BACKEND)
     field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)
-    image = fast.image_of_fields(field)[0]
+    whole = FastPyramid(config, grid, BACKEND, detector_region="all")
+    assert len(whole._row_factors) == 13  # 24 positions on a circle: 13 distinct x shifts
+    image = whole.image_of_fields(field)[0]
     assert np.max(np.abs(image - shifted)) < 1e-5 * np.max(shifted)
     assert image.sum() == pytest.approx(0.99, abs=0.01)  # photons that reach the detector
+    pupils_only = FastPyramid(config, grid, BACKEND).image_of_fields(field)[0]
+    n, size = 2 * config.pupil_separation_px, config.pupil_px
+    inside = np.zeros((n, n), bool)
+    for y0, x0 in whole.pupil_origins():
+        inside[y0 : y0 + size, x0 : x0 + size] = True
+    inside = inside.ravel()
+    assert np.max(np.abs(pupils_only[inside] - shifted[inside])) < 1e-5 * np.max(shifted)
+    assert np.all(pupils_only[~inside] == 0)
+
+
+def test_separable_factors_refuse_a_mask_that_is_not_an_outer_product():
+    rng = np.random.default_rng(4)
+    separable = np.einsum("ki,kj->kij", rng.normal(size=(2, 6)), rng.normal(size=(2, 6)))
+    columns, rows = separable_factors(separable)
+    assert np.allclose(columns[:, :, None] * rows[:, None, :], separable)
+    with pytest.raises(ValueError, match="not separable"):
+        separable_factors(separable + 1e-3 * rng.normal(size=separable.shape))
+
+
+def test_pyramid_on_other_backends_equals_the_compiled_kernels():
+    # The array-module path (what CuPy runs) against the numba kernels, on the CPU.
+    config, grid, wavefront = _pyramid_inputs(_config(["simulation.optics_oversampling=2"]))
+    field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)
+    fast = FastPyramid(config, grid, BACKEND)
+    generic = FastPyramid(config, grid, dataclasses.replace(BACKEND, kernels=False))
+    expected = fast.image_of_fields(field)
+    assert np.max(np.abs(generic.image_of_fields(field) - expected)) < 1e-6 * expected.max()
+    phase = np.random.default_rng(5).normal(size=field.shape).astype(np.float32)
+    change = 1j * 1e-2 * phase * field
+    for engine in (fast, generic):
+        engine.set_linearisation_point(field[0])
+    expected = fast.linear_image_of_fields(change)
+    result = generic.linear_image_of_fields(change)
+    assert np.max(np.abs(result - expected)) < 1e-5 * np.max(np.abs(expected))
 
 
 def test_tilted_input_pyramid_differs_by_the_finite_focal_field(keck_pyramids):
