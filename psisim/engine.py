@@ -114,7 +114,8 @@ class Engine:
             )
         else:  # for timing only: a reconstructor of the right shape, all zeros
             self.wfs.reference_slopes = self.flat_slopes()
-            matrix = np.empty((self.actuator_count, self.wfs.reference_slopes.size), np.float32)
+            shape = (self.actuator_count, self.wfs.reference_slopes.size)
+            matrix = np.empty(shape, self.reconstructor_dtype)
             matrix.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
             self.calibration_reused = False
         self.reconstructor = self.loop_reconstructor(matrix)

@@ -1,19 +1,22 @@
 """The fast engine: the same physics as the reference, computed with FFTs in complex64 on one
-array module (NumPy, or CuPy on a GPU).
+array module (NumPy with ducc0's FFTs and numba's fused kernels, or CuPy on a GPU).
 
-- Pyramid: HCIPy's shifted-pyramid modulation (`fast_modulation_method=True`): one Fraunhofer
-  transform of the pupil field to the focal plane, then the modulation positions as one batched
-  FFT against precomputed masks (spatial filter x shifted pyramid x the transforms' phase ramps,
-  taken from HCIPy's own optics so the physics is identical). The shifted-mask image differs from
-  the reference's default tilted-input image by the 1-2% the finite focal field causes.
-- Science camera: the PSF and the Lyot-plane-to-image propagation as FFTs; the charge-2 vortex is
-  HCIPy's own multi-scale implementation.
+- Pyramid: HCIPy's shifted-pyramid modulation (`fast_modulation_method=True`): one pruned
+  Fraunhofer transform of the pupil field to the focal plane, then the modulation positions as
+  separable passes of 1-D FFTs against the factors of HCIPy's own shifted masks (`FastPyramid`),
+  on the detector rows and columns of the four pupil images only. The shifted-mask image differs
+  from the reference's default tilted-input image by the few per cent the finite focal field
+  causes.
+- Science camera: the PSF and the Lyot-plane-to-image propagation as pruned FFTs; the charge-2
+  vortex is HCIPy's own multi-scale implementation, its coarse level a pruned FFT filter.
 - DM: the same sparse influence functions; atmosphere: the same layers and the same order-5
-  spline shift, its spline filter kept between whole-pixel moves
+  spline shift, as a separable filter on spline coefficients kept between whole-pixel moves
   (`psisim.atmosphere.CachedSplineAtmosphere`).
-- Calibration: push-pull pokes, several per batched FFT (each poke its own frame, so exact), and
-  the Tikhonov inverse through the normal equations in float64 blocks
-  (`psisim.calibration.tikhonov_inverse`): no SVD, no dense U.
+- Reconstructor: float16 storage with float32 sums, or float32 (`psisim.reconstructor`).
+- Calibration: the Jacobian of the slopes, one linearised frame per actuator and a quarter of
+  them by the mirror symmetry (`psisim.symmetry`), or push-pull pokes, several per batch (each
+  poke its own frame, so exact); the Tikhonov inverse through the normal equations in float64
+  blocks (`psisim.calibration.tikhonov_inverse`): no SVD, no dense U.
 """
 
 from __future__ import annotations

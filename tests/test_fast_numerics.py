@@ -46,13 +46,16 @@ def store(tmp_path_factory):
 def test_half_precision_product_is_the_float16_matrix_times_the_vector():
     rng = np.random.default_rng(0)
     matrix = rng.normal(size=(300, 2000)) * np.geomspace(1e-3, 1e3, 300)[:, None]
-    matrix[0, :4] = [0.0, -0.0, 1e-9, -65000.0]  # zeros, a float16 subnormal, the largest
+    matrix[0, :4] = [0.0, -0.0, 1e-12, -65000.0]  # zeros, one below float16's range, the largest
     half = HalfPrecisionReconstructor(matrix, block=64)
     vector = rng.normal(size=2000)
     widened = half.to_float32().astype(np.float64)
-    # The stored matrix is float16 of each row over its largest magnitude...
+    # The stored matrix is float16 of each row scaled to a largest magnitude of 2^15, with no
+    # subnormal halves (they would make the product slow)...
     assert half.halves.dtype == np.float16
-    assert np.all(np.abs(half.halves).max(axis=1) == 1)
+    assert np.all(np.abs(half.halves).max(axis=1) == 2**15)
+    magnitudes = np.abs(half.halves)
+    assert not np.any((magnitudes > 0) & (magnitudes < 2**-14))
     assert np.max(np.abs(widened - matrix) / np.abs(matrix).max(axis=1)[:, None]) < 2**-11
     # ...and the kernel's product is that matrix's, in float32 sums.
     expected = widened @ vector

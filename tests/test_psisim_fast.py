@@ -216,8 +216,21 @@ def test_bench_json_contract(run_cli):
     )
     assert result.returncode == 0, result.stderr
     document = json.loads(result.stdout)
-    for key in ("fast_step_s", "reference_step_s", "speedup", "floor_step_s", "peak_rss_gb"):
+    for key in (
+        "fast_step_s",
+        "reference_step_s",
+        "speedup",
+        "floor_step_s",
+        "floor_fft_s",
+        "floor_reconstructor_s",
+        "peak_rss_gb",
+    ):
         assert document[key] > 0, key
+    # The floor is the bare FFTs plus one read of the reconstructor at its storage precision.
+    assert document["floor_step_s"] == pytest.approx(
+        document["floor_fft_s"] + document["floor_reconstructor_s"]
+    )
+    assert document["reconstructor_precision"] == "float16"
     assert set(document["stages_s"]) == {
         "atmosphere",
         "dm",
