@@ -103,7 +103,6 @@ def baseline_strehl(keck_calibration):
     return strehl
 
 
-@pytest.mark.slow
 def test_half_precision_loop_keeps_the_strehl_of_a_keck_second(
     store, keck_calibration, baseline_strehl
 ):
@@ -175,7 +174,6 @@ def test_an_asymmetric_pupil_is_calibrated_without_the_symmetry(monkeypatch):
     assert sum(len(b) for b in batches) == engine.actuator_count
 
 
-@pytest.mark.slow
 def test_jacobian_loop_keeps_the_strehl_of_a_keck_second(keck_calibration, baseline_strehl):
     engine = keck_calibration["jacobian"]
     assert engine.interaction_method == "jacobian"
