@@ -24,15 +24,16 @@ def time_steps(engine, steps: int) -> tuple[float, dict]:
     """Median step time and median time per stage over ``steps`` steps (after a warm-up)."""
     accumulator = Accumulator(engine.camera.shape, engine.config.steps_per_second)
     timer = StageTimer()
-    engine.step(timer)  # warm-up: caches, FFT plans
-    timer.seconds.clear()
     totals = []
-    for _ in range(steps):
-        start = time.perf_counter()
-        frame = engine.step(timer)
-        with timer("io"):
-            accumulator.add(frame)
-        totals.append(time.perf_counter() - start)
+    with engine.stepping():  # as a run steps
+        engine.step(timer)  # warm-up: caches, FFT plans
+        timer.seconds.clear()
+        for _ in range(steps):
+            start = time.perf_counter()
+            frame = engine.step(timer)
+            with timer("io"):
+                accumulator.add(frame)
+            totals.append(time.perf_counter() - start)
     stages = {name: statistics.median(timer.seconds[name]) for name in (*STAGES, "io")}
     return statistics.median(totals), stages
 

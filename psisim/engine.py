@@ -16,7 +16,7 @@ import dataclasses
 import math
 import time
 from collections import defaultdict
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 import numpy as np
 
@@ -198,6 +198,10 @@ class Engine:
         return push_pull_columns(
             self.calibration_frames, self.wfs.raw_slopes, indices, self.actuator_count, probe
         )
+
+    def stepping(self):
+        """The context the loop's steps run in (nothing here; see `FastEngine.stepping`)."""
+        return nullcontext()
 
     def loop_reconstructor(self, matrix: np.ndarray):
         """The reconstructor as the loop reads it (the calibrated matrix, here as it is)."""

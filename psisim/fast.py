@@ -153,17 +153,6 @@ class FastPyramid(PyramidWFS):
         self._frame_index = (rows[:, None] * detector + columns[None, :]).ravel()
         self._detector_pixels = detector**2
 
-    @property
-    def masks(self):
-        """The 2-D shifted-pyramid masks (K, M, M) the passes factor (for the FFT floor and
-        tests; never formed in the loop)."""
-        xp = self.backend.xp
-        return (
-            self._common[None]
-            * self._column_factors[:, :, None]
-            * self._row_factors[self._groups][:, None, :]
-        ).astype(xp.complex64)
-
     def _work_arrays(self, batch: int) -> dict:
         """The work arrays of the passes for a batch size (made once, reused every frame)."""
         work = self._work.get(batch)
@@ -420,6 +409,16 @@ class FastEngine(Engine):
 
     def loop_reconstructor(self, matrix):
         return loop_reconstructor(matrix, self.config.reconstructor_precision)
+
+    def stepping(self):
+        """One BLAS thread while the loop steps. The loop's only BLAS products are the vortex's
+        small matrix Fourier transforms, which a second OpenBLAS thread does not speed up and,
+        when anything else runs on the machine (a second run, a Dask worker), makes spin-wait:
+        measured with a run beside it, Keck's vortex took 227 ms instead of 0.43 ms. The
+        calibration's large products, before the loop, keep every thread."""
+        from threadpoolctl import threadpool_limits
+
+        return threadpool_limits(1, user_api="blas")
 
     # --- the Jacobian calibration --------------------------------------------------------------
 

@@ -20,12 +20,15 @@ as an uninterrupted run with the same seed.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import os
 import pickle
 import platform
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -42,6 +45,28 @@ from psisim.config import SimulationConfig, config_from_dict
 
 RUN_FILE, CHECKPOINT_FILE = "run.json", "checkpoint.pkl"
 TELEMETRY_COLUMNS = ("time_s", "strehl", "wfe_nm", "slopes_rms")
+
+
+@contextlib.contextmanager
+def _interrupts_between_steps():
+    """Hold SIGINT (Ctrl-C) and SIGTERM (``kill``, a batch scheduler) until the step in progress
+    and its telemetry are complete, so that the checkpoint taken then is consistent: a
+    KeyboardInterrupt raised inside a step would leave the engine one step ahead of the
+    telemetry. Yields a function that says whether one arrived. A process that a shell without job
+    control started in the background ignores SIGINT; here it stops the run all the same. Only the
+    main thread can take signals: elsewhere (a Dask worker's thread) nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    received = []
+    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+    for number in previous:
+        signal.signal(number, lambda signum, frame: received.append(signum))
+    try:
+        yield lambda: bool(received)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def software_versions() -> dict:
@@ -241,12 +266,15 @@ class Run:
         if progress is not None:
             progress(engine.step_index)
         try:
-            while engine.step_index < config.steps:
-                accumulator.add(engine.step())
-                if progress is not None:
-                    progress(1)
-                if engine.step_index % interval == 0 and engine.step_index < config.steps:
-                    self._checkpoint(engine, accumulator)
+            with engine.stepping(), _interrupts_between_steps() as interrupted:
+                while engine.step_index < config.steps:
+                    accumulator.add(engine.step())
+                    if progress is not None:
+                        progress(1)
+                    if engine.step_index % interval == 0 and engine.step_index < config.steps:
+                        self._checkpoint(engine, accumulator)
+                    if interrupted():
+                        raise KeyboardInterrupt
         except KeyboardInterrupt:
             self._checkpoint(engine, accumulator)
             record["wall_time_s"] = wall_before + time.perf_counter() - wall_start

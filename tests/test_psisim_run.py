@@ -189,6 +189,38 @@ def test_resume_after_a_kill_reproduces_the_products(tmp_path, store):
             assert np.array_equal(x[0].data, y[0].data)
 
 
+def test_sigterm_stops_a_run_with_a_checkpoint_even_when_started_ignoring_sigint(tmp_path, store):
+    # What a scheduler's or `kill`'s SIGTERM does, to a run started in the background by a shell
+    # without job control (which starts it with SIGINT ignored): the run stops as for Ctrl-C,
+    # with its checkpoint and an interrupted record, and --resume finishes it.
+    out = tmp_path / "terminated"
+    args = _run_args(
+        out, store, "--duration", "2", "--set", "simulation.checkpoint_interval=0.02 s"
+    )
+    executable = Path(sys.executable).parent / "psisim"
+    process = subprocess.Popen(
+        [str(executable), *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    deadline = time.time() + 120
+    while not (out / "checkpoint.pkl").exists() and time.time() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert f"--resume --out {out}" in stderr
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "interrupted" and record["wall_time_s"] > 0
+    resumed = _psisim("run", "--out", str(out), "--resume", "--calibration-dir", str(store.root))
+    assert resumed.returncode == 0, resumed.stderr
+    telemetry = Table.read(out / "telemetry.ecsv")
+    assert len(telemetry) == 2000  # no step lost between the interrupted step and its telemetry
+    assert np.allclose(np.diff(telemetry["time_s"]), 1e-3)
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
