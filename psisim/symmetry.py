@@ -48,6 +48,7 @@ class MirrorSymmetry:
 
     def __init__(self, orbits: list[np.ndarray], flips: list[list[tuple[int, ...]]], shape):
         self.orbits, self.flips, self.frame_shape = orbits, flips, shape
+        self._orbit_of = {int(orbit[0]): i for i, orbit in enumerate(orbits)}
 
     @classmethod
     def of(cls, pupil_shape, aperture, influence, flat_frame, frame_shape, pitch_px: float):
@@ -133,7 +134,7 @@ class MirrorSymmetry:
             The same actuators, in the order of the frames.
         frames : ndarray, shape (len(indices), pixels)
         """
-        orbit_of = {int(orbit[0]): i for i, orbit in enumerate(self.orbits)}
+        orbit_of = self._orbit_of
         firsts = [int(i) for i in indices if int(i) in orbit_of]
         frames = np.asarray(first_frames(np.array(firsts)))
         order, result = [], []
