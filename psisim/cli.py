@@ -27,12 +27,30 @@ def _progress_bar(total: int, description: str):
     return bar.update, bar.close
 
 
-def _run(args: argparse.Namespace) -> int:
+def _simulation_config(args, scenario=None, duration=None, seed=None):
+    """The configuration of ``--system`` and ``--set`` in a scenario (default: the system's)."""
     from psidesign.definitions import split_overrides
     from psidesign.scenario import scenario_for
     from psidesign.system import load_system
-    from psisim.calibration import CalibrationStore, default_store_path
     from psisim.config import simulation_config
+
+    system_overrides, scenario_overrides = split_overrides(args.overrides)
+    system = load_system(args.system, system_overrides)
+    return simulation_config(
+        system, scenario_for(system, scenario, scenario_overrides), duration, seed
+    )
+
+
+def _add_calibration_dir(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--calibration-dir",
+        metavar="DIR",
+        help="calibration store (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    from psisim.calibration import CalibrationStore, default_store_path
     from psisim.engine import engine_class
     from psisim.run import Run, command_line
 
@@ -40,10 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.resume:
         config = run.prepare(None, args.engine, command_line(), resume=True)
     else:
-        system_overrides, scenario_overrides = split_overrides(args.overrides)
-        system = load_system(args.system, system_overrides)
-        scenario = scenario_for(system, args.scenario, scenario_overrides)
-        config = simulation_config(system, scenario, args.duration, args.seed)
+        config = _simulation_config(args, args.scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
         if config.sampling_warning:
             print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
@@ -150,17 +165,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from psidesign.definitions import split_overrides
-    from psidesign.scenario import scenario_for
-    from psidesign.system import load_system
     from psisim.bench import peak_rss_gb
     from psisim.calibration import CalibrationStore, default_store_path
-    from psisim.config import simulation_config
     from psisim.engine import engine_class
 
-    system_overrides, scenario_overrides = split_overrides(args.overrides)
-    system = load_system(args.system, system_overrides)
-    config = simulation_config(system, scenario_for(system, None, scenario_overrides))
+    config = _simulation_config(args)
     engine_type = engine_class(args.engine)
     engine_type.check_memory(config)
     store = CalibrationStore(args.calibration_dir or default_store_path())
@@ -372,11 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
     run.add_argument("--engine", choices=ENGINES, default="fast")
     run.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
-    run.add_argument(
-        "--calibration-dir",
-        metavar="DIR",
-        help="calibration store (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
-    )
+    _add_calibration_dir(run)
     run.set_defaults(run=_run)
 
     bench = commands.add_parser(
@@ -400,11 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument(
         "--engine", choices=ENGINES, default="fast", help="engine calibrated (default: fast)"
     )
-    calibrate.add_argument(
-        "--calibration-dir",
-        metavar="DIR",
-        help="calibration store (default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
-    )
+    _add_calibration_dir(calibrate)
     calibrate.add_argument(
         "--format", choices=("table", "json"), default="table", help="output (default: table)"
     )
