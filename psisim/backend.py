@@ -51,16 +51,6 @@ class Backend:
             array[...] = self._fft.ifft(array, axis=axis)
         return array
 
-    def fft_into(self, array, out, axis: int):
-        """Forward 1-D FFT of ``array`` along ``axis``, unnormalised, written into ``out`` (an
-        array of the same shape, any strides: a transposed view makes the transform write its
-        result transposed, which ducc0 does at little cost)."""
-        if self.name == "cpu":
-            self._fft.c2c(array, axes=(axis,), forward=True, nthreads=self.threads, out=out)
-        else:
-            out[...] = self._fft.fft(array, axis=axis)
-        return out
-
     def ifft2(self, array, axes=(-2, -1)):
         """Inverse 2-D FFT over the last two axes, normalised by 1/N like numpy's; it may
         overwrite its input."""

@@ -41,14 +41,16 @@ from psisim.symmetry import MirrorSymmetry
 def estimate_memory_bytes(config: SimulationConfig, batch: int = 4) -> int:
     """Peak memory of the fast engine, calibration included: the float32 interaction matrix and
     reconstructor, the float64 normal matrix (twice, while it is made symmetric) and its row
-    blocks, and the pyramid's work arrays (the focal fields, the row and column passes of a
-    chunk, and the linearisation point's column transforms)."""
+    blocks, and the pyramid's work arrays (the focal fields, their row transforms on the kept
+    columns, one per distinct x shift of the modulation, and the linearisation point's detector
+    fields)."""
     slopes, actuators = config.matrix_shape_estimate
     matrices = 4 * slopes * actuators * 2 + 16 * actuators**2 + 8 * 4096 * actuators * 2
-    focal = (3 * config.optics_px) ** 2
-    kept = (2 * config.pupil_px * config.optics_oversampling) ** 2
-    pyramid = 8 * batch * (2 * focal + 2 * FastPyramid.chunk_bytes / 8 + 4 * focal)
-    pyramid += 8 * config.modulation_steps * kept
+    focal = 3 * config.optics_px
+    kept = 2 * config.pupil_px * config.optics_oversampling
+    row_factors = config.modulation_steps // 2 + 1
+    pyramid = 8 * batch * (focal**2 + row_factors * kept * focal + kept**2)
+    pyramid += 8 * config.modulation_steps * kept**2
     return int(matrices + pyramid + 512 * 1024**2)
 
 
@@ -87,8 +89,9 @@ class FastPyramid(PyramidWFS):
     pupil field around the field of `set_linearisation_point`, for the Jacobian calibration.
     """
 
-    #: Bytes of row transforms computed at a time (they then stay in the processor's cache).
-    chunk_bytes = 16 * 1024**2
+    #: Lines each compiled task transforms at once in the row pass and in the column pass
+    #: (`psisim.kernels.row_pass`, `column_pass`): PSI-Red's fastest here (BENCHMARKS.md).
+    row_block, column_block = 128, 32
 
     def __init__(self, config, pupil_grid, backend: Backend, detector_region: str = "pupils"):
         super().__init__(config, pupil_grid, fast_modulation_method=True)
@@ -127,7 +130,6 @@ class FastPyramid(PyramidWFS):
         self._scale = gain * pixel_area / len(pyramids)
         self._set_region(detector_region)
         self._linearisation = None
-        self._work = {}
 
     def _set_region(self, region: str) -> None:
         """The detector rows and columns computed, as bands of equal length (at the optics'
@@ -153,51 +155,19 @@ class FastPyramid(PyramidWFS):
         self._frame_index = (rows[:, None] * detector + columns[None, :]).ravel()
         self._detector_pixels = detector**2
 
-    def _work_arrays(self, batch: int) -> dict:
-        """The work arrays of the passes for a batch size (made once, reused every frame)."""
-        work = self._work.get(batch)
-        if work is None:
-            xp, size = self.backend.xp, self.to_focal.size
-            per_chunk = max(1, self.chunk_bytes // (8 * size * size * batch))
-            per_chunk = min(per_chunk, len(self._row_factors))
-            chunks = [
-                (first, min(first + per_chunk, len(self._row_factors)))
-                for first in range(0, len(self._row_factors), per_chunk)
-            ]
-            positions = [
-                np.flatnonzero((self._groups >= first) & (self._groups < last))
-                for first, last in chunks
-            ]
-            most = max(len(p) for p in positions)
-            work = self._work[batch] = {
-                "chunks": list(zip(chunks, positions, strict=True)),
-                "rows": xp.empty((batch, per_chunk, size, size), np.complex64),
-                "transposed": xp.empty((batch, per_chunk, size, size), np.complex64),
-                "columns": xp.empty((batch, most, self._columns.size, size), np.complex64),
-                "power": xp.empty((batch, self._columns.size, self._rows.size), np.float32),
-            }
-        return work
-
-    def _modulation_passes(self, fields, accumulate):
-        """Run the passes for pupil fields (B, N, N), handing each chunk of positions' column
-        transforms (B, P, columns kept, M) to ``accumulate(transforms, positions, power)``, with
-        ``power`` (B, columns kept, rows kept); returns the frames."""
-        xp, backend = self.backend.xp, self.backend
+    def _modulation_passes(self, fields, mode: str, reference=None):
+        """The frames of pupil fields (B, N, N) as the row pass then the column pass; ``mode``
+        (`psisim.kernels.column_pass`): ``power`` the frames, ``linear`` their first-order change
+        around the detector fields ``reference``, ``keep`` those fields into ``reference``."""
+        xp = self.backend.xp
         batch = len(fields)
-        work = self._work_arrays(batch)
         focal = self.to_focal.transform_padded(fields)
         xp.multiply(focal, self._common, out=focal)
-        power = work["power"]
-        power.fill(0)
-        for (first, last), positions in work["chunks"]:
-            rows = work["rows"][:, : last - first]
-            self._multiply_rows(focal, first, last, rows)
-            transposed = work["transposed"][:, : last - first]  # (B, G, column, y)
-            backend.fft_into(rows, xp.swapaxes(transposed, 2, 3), axis=3)
-            transforms = work["columns"][:, : len(positions)]
-            self._gather_columns(transposed, self._groups[positions] - first, positions, transforms)
-            backend.fft_in_place(transforms, axis=3)
-            accumulate(transforms, positions, power)
+        rows = self._row_pass(focal)
+        power = xp.zeros((batch, self._columns.size, self._rows.size), np.float32)
+        if reference is None:
+            reference = xp.empty((len(self._groups), self._columns.size, 0), np.complex64)
+        self._column_pass(rows, mode, reference, power)
         binned = bin_to_detector(
             xp.swapaxes(power, 1, 2).reshape(batch, -1).astype(np.float64) * self._scale,
             self.config.optics_oversampling,
@@ -208,71 +178,65 @@ class FastPyramid(PyramidWFS):
         frames[:, self._frame_index] = binned
         return frames
 
-    def _multiply_rows(self, focal, first, last, out):
-        """The row pass's inputs (B, G, M, M): the focal field times row factors first:last."""
+    def _row_pass(self, focal):
+        """The focal fields (B, M, M) times each distinct row factor, transformed along x, on
+        the kept columns: (B, row factors, columns kept, M)."""
+        xp = self.backend.xp
+        shape = (len(focal), len(self._row_factors), self._columns.size, focal.shape[-1])
         if self.backend.kernels:
             from psisim import kernels
 
-            kernels.multiply_rows(focal, self._row_factors[first:last], out)
-        else:
-            self.backend.xp.multiply(
-                focal[:, None], self._row_factors[None, first:last, None, :], out=out
+            rows = xp.empty(shape, np.complex64)
+            kernels.row_pass(focal, self._row_factors, self._columns, self.row_block, rows)
+            return rows
+        rows = focal[:, None] * self._row_factors[None, :, None, :]
+        self.backend.fft_in_place(rows, axis=3)
+        return xp.ascontiguousarray(xp.swapaxes(rows[..., self._columns], 2, 3))
+
+    def _column_pass(self, rows, mode: str, reference, power) -> None:
+        """Each position's row transforms times its column factor, transformed along y, read on
+        the kept rows as ``mode`` says (`_modulation_passes`)."""
+        if self.backend.kernels:
+            from psisim import kernels
+
+            code = {"power": kernels.POWER, "linear": kernels.LINEAR, "keep": kernels.KEEP}[mode]
+            kernels.column_pass(
+                rows,
+                self._groups,
+                self._column_factors,
+                self._row_starts,
+                self._band,
+                self.column_block,
+                code,
+                reference,
+                power,
             )
-
-    def _gather_columns(self, rows, groups, positions, out):
-        """Each position's row transforms (``rows``: B, G, column, y) on the kept columns times
-        c_k(y), into ``out`` (B, P, columns kept, M)."""
-        factors = self._column_factors[positions]
-        if self.backend.kernels:
-            from psisim import kernels
-
-            kernels.gather_columns(rows, groups, self._column_starts, self._band, factors, out)
-        else:
-            out[...] = rows[:, groups][:, :, self._columns] * factors[None, :, None, :]
-
-    def _add_power(self, transforms, positions, power):
-        if self.backend.kernels:
-            from psisim import kernels
-
-            kernels.add_power(transforms, self._row_starts, self._band, power)
-        else:
-            kept = transforms[..., self._rows]
+            return
+        fields = rows[:, self._groups] * self._column_factors[None, :, None, :]
+        kept = self.backend.fft_in_place(fields, axis=3)[..., self._rows]
+        if mode == "power":
             power += (kept.real**2 + kept.imag**2).sum(axis=1)
+        elif mode == "linear":
+            power += 2 * (reference.real * kept.real + reference.imag * kept.imag).sum(axis=1)
+        else:
+            reference[...] = kept[0]
 
     def image_of_fields(self, fields):
         """Noiseless frames of pupil fields, shape (B, N, N) -> (B, pixels), on the backend."""
-        return self._modulation_passes(fields, self._add_power)
+        return self._modulation_passes(fields, "power")
 
     def set_linearisation_point(self, field) -> None:
-        """Keep the column transforms of a pupil field (N, N) on the kept rows, for
-        `linear_image_of_fields`."""
-        kept = []
-
-        def keep(transforms, positions, power):
-            kept.append(transforms[0][..., self._rows].copy())
-
-        self._modulation_passes(field[None], keep)
-        self._linearisation = self.backend.xp.concatenate(kept)
+        """Keep the detector fields of each modulation position for a pupil field (N, N), on
+        the kept rows and columns, for `linear_image_of_fields`."""
+        shape = (len(self._groups), self._columns.size, self._rows.size)
+        self._linearisation = self.backend.xp.empty(shape, np.complex64)
+        self._modulation_passes(field[None], "keep", self._linearisation)
 
     def linear_image_of_fields(self, changes):
         """First-order change of the frames for changes dE of the pupil field around the field
         of `set_linearisation_point`, shape (B, N, N) -> (B, pixels): the modulation sum of
         2 Re(conj(E_k) dE_k), with E_k and dE_k the detector fields of position k."""
-        reference = self._linearisation
-
-        def add(transforms, positions, power):
-            if self.backend.kernels:
-                from psisim import kernels
-
-                kernels.add_linear_power(
-                    transforms, reference[positions], self._row_starts, self._band, power
-                )
-            else:
-                kept = transforms[..., self._rows]
-                origin = reference[positions][None]
-                power += 2 * (origin.real * kept.real + origin.imag * kept.imag).sum(axis=1)
-
-        return self._modulation_passes(changes, add)
+        return self._modulation_passes(changes, "linear", self._linearisation)
 
 
 def _positions_in(order: np.ndarray, indices: np.ndarray) -> np.ndarray:

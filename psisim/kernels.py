@@ -1,20 +1,23 @@
 """Compiled element-wise kernels of the fast engine's hot paths (numba, CPU).
 
 Each kernel fuses a few array operations into one pass over memory, where NumPy would make
-temporaries: the column factors of the separable pyramid, the modulation sum of its intensities
-(and of their first-order change, for the Jacobian calibration), and the reconstructor's product
-from a half-precision matrix with single-precision accumulation.
+temporaries: the separable pyramid's row and column passes, their factors, transforms and
+modulation sum (and its first-order change, for the Jacobian calibration) a block of lines at a
+time in the core's cache, the FFTs ducc0's own called from compiled code through rocket-fft; and
+the reconstructor's product from a half-precision matrix with single-precision accumulation.
 
-numba is imported here only, when the fast engine is first built: ``psidesign`` and the rest of
-``psisim`` never pay for it. numba's parallel loops run on its ``workqueue`` layer: its default
-OpenMP layer spin-waits between loops and then fights ducc0's FFT threads for the two cores
-(measured 3.5x slower; issue 14). The setting is made before the first parallel kernel is compiled.
+numba and rocket-fft are imported here only, when the fast engine is first built: ``psidesign``
+and the rest of ``psisim`` never pay for it. numba's parallel loops run on its ``workqueue``
+layer: its default OpenMP layer spin-waits between loops and then fights ducc0's FFT threads for
+the two cores (measured 3.5x slower; issue 14). The setting is made before the first parallel
+kernel is compiled.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+import rocket_fft
 
 numba.config.THREADING_LAYER = "workqueue"
 
@@ -38,78 +41,93 @@ def _kernel(function):
     return run
 
 
-@_kernel
-def multiply_rows(field, factors, out):  # pragma: no cover - compiled
-    """out[b, g, y, x] = field[b, y, x] * factors[g, x]: the row pass's inputs."""
-    batch, groups, size = out.shape[:3]
-    for task in numba.prange(batch * groups * size):
-        b = task // (groups * size)
-        g = (task // size) % groups
-        y = task % size
-        source, factor, target = field[b, y], factors[g], out[b, g, y]
-        for x in range(source.size):
-            target[x] = source[x] * factor[x]
+#: What `column_pass` does with each modulation position's detector field E_k on the kept rows.
+POWER, LINEAR, KEEP = 0, 1, 2
 
 
 @_kernel
-def gather_columns(rows, groups, starts, length, factors, out):  # pragma: no cover - compiled
-    """out[b, k, j, y] = rows[b, groups[k], column j, y] * factors[k, y], the columns kept being
-    the bands [starts[i], starts[i] + length) in turn.
+def row_pass(focal, factors, columns, block, out):  # pragma: no cover - compiled
+    """out[b, g, j, y] = FFT_x(focal[b, y, :] * factors[g, :])[columns[j]]: the separable
+    pyramid's row transforms, one per distinct row factor g, on the kept detector columns only,
+    stored transposed (column, then y) for the column pass.
 
-    The column pass's inputs of the separable pyramid: for each modulation position k the row
-    transforms of its row factor (``groups[k]``, stored transposed: column, then y) on the kept
-    columns, times its column factor.
+    Each task takes ``block`` rows of one field and one factor: their products, transforms
+    (ducc0's, through rocket-fft, one thread) and the kept columns written out stay in the
+    core's cache, so the products and the transposition cost no pass over memory of their own.
     """
-    batch, positions, count, size = out.shape
-    for task in numba.prange(batch * positions * count):
-        b = task // (positions * count)
-        k = (task // count) % positions
-        j = task % count
-        source = rows[b, groups[k], starts[j // length] + j % length]
-        factor, target = factors[k], out[b, k, j]
-        for y in range(size):
-            target[y] = source[y] * factor[y]
+    batch, size = focal.shape[0], focal.shape[1]
+    groups, kept = factors.shape[0], columns.size
+    blocks = (size + block - 1) // block
+    axes = np.array([1])
+    for task in numba.prange(batch * groups * blocks):
+        b = task // (groups * blocks)
+        g = (task // blocks) % groups
+        first = (task % blocks) * block
+        count = min(block, size - first)
+        lines = np.empty((count, size), np.complex64)
+        factor = factors[g]
+        for i in range(count):
+            source = focal[b, first + i]
+            for x in range(size):
+                lines[i, x] = source[x] * factor[x]
+        rocket_fft.c2c(lines, lines, axes, True, 1.0, 1)
+        target = out[b, g]
+        for j in range(kept):
+            column = columns[j]
+            for i in range(count):
+                target[j, first + i] = lines[i, column]
 
 
 @_kernel
-def add_power(fields, starts, length, power):  # pragma: no cover - compiled
-    """power[b, j, i] += sum over k of |fields[b, k, j, row i]|^2, the rows kept being the bands
-    [starts[n], starts[n] + length) in turn: the modulation sum, transposed as the column
-    transforms are."""
-    batch, positions, count = fields.shape[:3]
-    for task in numba.prange(batch * count):
-        b = task // count
-        j = task % count
-        target = power[b, j]
-        for k in range(positions):
-            source = fields[b, k, j]
-            for band in range(starts.size):
-                offset, first = band * length, starts[band]
-                for i in range(length):
-                    value = source[first + i]
-                    target[offset + i] += value.real * value.real + value.imag * value.imag
+def column_pass(  # pragma: no cover - compiled
+    rows, groups, factors, starts, length, block, mode, reference, power
+):
+    """The separable pyramid's column transforms and modulation sum, on the kept rows.
 
-
-@_kernel
-def add_linear_power(fields, reference, starts, length, power):  # pragma: no cover - compiled
-    """power[b, j, i] += sum over k of 2 Re(conj(reference[k, j, i]) fields[b, k, j, row i]),
-    rows as in `add_power`.
-
-    The first-order change of the modulation sum |E0 + dE|^2 for a change dE of the field
-    (``fields``), around the field E0 (``reference``, already on the kept rows).
+    For each modulation position k: E_k[b, j, :] = FFT_y(rows[b, groups[k], j, :] * factors[k])
+    (``rows`` from `row_pass`), read on the kept rows, the bands [starts[n], starts[n] + length)
+    in turn (index i). ``mode`` POWER: power[b, j, i] += |E_k|^2 summed over k (the frame);
+    LINEAR: power[b, j, i] += 2 Re(conj(reference[k, j, i]) E_k) (the first-order change of
+    |E0 + dE|^2 for a field change dE around the field of the reference); KEEP (one field):
+    reference[k, j, i] = E_k (``reference`` is read in LINEAR and written in KEEP only). Each
+    task takes ``block`` columns through all positions, so the products, the transforms and the
+    sums stay in the core's cache.
     """
-    batch, positions, count = fields.shape[:3]
-    for task in numba.prange(batch * count):
-        b = task // count
-        j = task % count
-        target = power[b, j]
+    batch, kept, size = rows.shape[0], rows.shape[2], rows.shape[3]
+    positions = groups.size
+    blocks = (kept + block - 1) // block
+    axes = np.array([1])
+    for task in numba.prange(batch * blocks):
+        b = task // blocks
+        first = (task % blocks) * block
+        count = min(block, kept - first)
+        lines = np.empty((count, size), np.complex64)
         for k in range(positions):
-            source, base = fields[b, k, j], reference[k, j]
-            for band in range(starts.size):
-                offset, first = band * length, starts[band]
-                for i in range(length):
-                    value, origin = source[first + i], base[offset + i]
-                    target[offset + i] += 2 * (origin.real * value.real + origin.imag * value.imag)
+            source, factor = rows[b, groups[k]], factors[k]
+            for j in range(count):
+                row = source[first + j]
+                for y in range(size):
+                    lines[j, y] = row[y] * factor[y]
+            rocket_fft.c2c(lines, lines, axes, True, 1.0, 1)
+            for j in range(count):
+                line, target = lines[j], power[b, first + j]
+                for band in range(starts.size):
+                    offset, origin = band * length, starts[band]
+                    if mode == POWER:
+                        for i in range(length):
+                            value = line[origin + i]
+                            target[offset + i] += value.real**2 + value.imag**2
+                    elif mode == LINEAR:
+                        base = reference[k, first + j]
+                        for i in range(length):
+                            value, zero = line[origin + i], base[offset + i]
+                            target[offset + i] += 2 * (
+                                zero.real * value.real + zero.imag * value.imag
+                            )
+                    else:
+                        reference[k, first + j, offset : offset + length] = line[
+                            origin : origin + length
+                        ]
 
 
 @_kernel
