@@ -79,6 +79,29 @@ def software_versions() -> dict:
     }
 
 
+def machine_description() -> dict:
+    """The machine a run steps on, for its record: processor, cores, memory, operating system."""
+    processor = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as handle:
+            names = [
+                line.split(":", 1)[1].strip() for line in handle if line.startswith("model name")
+            ]
+        processor = names[0] if names else processor
+    except OSError:
+        pass
+    try:
+        memory_gb = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 1024**3
+    except (ValueError, OSError, AttributeError):
+        memory_gb = None
+    return {
+        "processor": processor or "unknown",
+        "cores": os.cpu_count(),
+        "memory_gb": None if memory_gb is None else round(memory_gb, 1),
+        "platform": platform.platform(),
+    }
+
+
 class Accumulator:
     """Telemetry rows and per-second sums of the science images."""
 
@@ -243,6 +266,7 @@ class Run:
                 "calibration_key": config.calibration_key,
                 "seed": config.seed,
                 "software": software_versions(),
+                "machine": machine_description(),
                 "command": command,
                 "started": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                 "wall_time_s": 0.0,
@@ -282,6 +306,7 @@ class Run:
             raise
         accumulator.close_plane()
         self._write_products(engine, accumulator)
+        record.setdefault("machine", machine_description())  # records made before it was kept
         record.update(
             loop=loop_health(accumulator.telemetry["wfe_nm"]),
             status="complete",

@@ -5,6 +5,7 @@ steps); the defaults stay the paper's.
 """
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -136,6 +137,7 @@ def test_run_products(tmp_path, store):
     assert record["status"] == "complete"
     assert record["seed"] == 2020 and record["config"]["scenario"] == "keck-validation"
     assert {"hcipy", "numpy", "astropy"} <= set(record["software"])
+    assert record["machine"]["cores"] == os.cpu_count() and record["machine"]["memory_gb"] > 0
     assert record["wall_time_s"] > 0
     telemetry = Table.read(out / "telemetry.ecsv")
     assert list(telemetry.colnames[:3]) == ["time_s", "strehl", "wfe_nm"]
