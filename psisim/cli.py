@@ -27,7 +27,7 @@ def _progress_bar(total: int, description: str):
     return bar.update, bar.close
 
 
-def _simulation_config(args, scenario=None, duration=None, seed=None):
+def simulation_config_of(args, scenario=None, duration=None, seed=None):
     """The configuration of ``--system`` and ``--set`` in a scenario (default: the system's)."""
     from psidesign.definitions import split_overrides
     from psidesign.scenario import scenario_for
@@ -58,7 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.resume:
         config = run.prepare(None, args.engine, command_line(), resume=True)
     else:
-        config = _simulation_config(args, args.scenario, args.duration, args.seed)
+        config = simulation_config_of(args, args.scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
         if config.sampling_warning:
             print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
@@ -169,7 +169,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from psisim.calibration import CalibrationStore, default_store_path
     from psisim.engine import engine_class
 
-    config = _simulation_config(args)
+    config = simulation_config_of(args)
     engine_type = engine_class(args.engine)
     engine_type.check_memory(config)
     store = CalibrationStore(args.calibration_dir or default_store_path())
@@ -280,6 +280,29 @@ def _figures(args: argparse.Namespace) -> int:
         )
     for path in paths:
         print(path)
+    return 0
+
+
+def _results(args: argparse.Namespace) -> int:
+    from psisim.results import compare_runs, keep_run, write_readme
+
+    runs = []
+    for item in args.runs:
+        name, _, folder = item.partition("=")
+        if not name or not folder or "/" in name:
+            raise DesignError(f"--run {item}: expected NAME=RUN_DIR, NAME without '/'")
+        runs.append((name, folder))
+    pairs = []
+    for item in args.compare:
+        names = [name.strip() for name in item.split(",")]
+        if len(names) != 2 or not all(names):
+            raise DesignError(f"--compare {item}: expected two kept run names, REFERENCE,OTHER")
+        pairs.append(names)
+    for name, folder in runs:
+        print(keep_run(folder, args.results_dir, name))
+    for reference, other in pairs:
+        compare_runs(args.results_dir, reference, other)
+    print(write_readme(args.results_dir))
     return 0
 
 
@@ -440,6 +463,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="separation where the comparison is normalised to the first run (default 2)",
     )
     figures.set_defaults(run=_figures)
+
+    results = commands.add_parser(
+        "results",
+        help="keep complete runs' records, summaries and figures in a results folder, and its "
+        "README's tables",
+    )
+    results.add_argument("results_dir", metavar="RESULTS_DIR", help="the results folder")
+    results.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        dest="runs",
+        metavar="NAME=RUN_DIR",
+        help="keep this complete run as RESULTS_DIR/NAME (repeatable)",
+    )
+    results.add_argument(
+        "--compare",
+        action="append",
+        default=[],
+        metavar="REFERENCE,OTHER",
+        help="two kept runs' curves normalised at 2 lambda/D to the first, and their ratio "
+        "(repeatable)",
+    )
+    results.set_defaults(run=_results)
 
     tune = commands.add_parser(
         "tune-piston",

@@ -1,0 +1,121 @@
+"""`psisim results`: the kept results of runs, and the repository's own `results/` folder."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from astropy.table import Table
+
+from psisim.exposures import contrast_of_run
+from psisim.results import (
+    CONTRAST,
+    RECORD,
+    TELEMETRY,
+    current_config_hash,
+    kept_runs,
+    read_contrast,
+    summary_table,
+)
+
+REPOSITORY_RESULTS = Path(__file__).resolve().parent.parent / "results"
+
+
+@pytest.fixture(scope="module")
+def keck_run(tmp_path_factory):
+    """A 2 s Keck II run made by the command line, as the kept runs are (its record keeps the
+    command, which `current_config_hash` resolves again)."""
+    root = tmp_path_factory.mktemp("results-run")
+    folder = root / "keck-2s"
+    psisim = Path(sys.executable).parent / "psisim"
+    arguments = ["run", "--system", "keck2", "--duration", "2", "--out", str(folder)]
+    arguments += ["--calibration-dir", str(root / "calibration")]
+    subprocess.run([str(psisim), *arguments], check=True, capture_output=True, timeout=300)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def kept(keck_run, tmp_path_factory):
+    """The run kept twice under two names, and compared with itself."""
+    from psisim.cli import main
+
+    results = tmp_path_factory.mktemp("results")
+    runs = ["--run", f"first={keck_run}", "--run", f"second={keck_run}"]
+    assert main(["results", str(results), *runs, "--compare", "first,second"]) == 0
+    return results
+
+
+def test_kept_run_holds_its_record_summaries_and_figures(keck_run, kept):
+    folder = kept / "first"
+    for name in (RECORD, TELEMETRY, CONTRAST, "snapshot.png", "telemetry.png", "contrast.png"):
+        assert (folder / name).is_file(), name
+    assert json.loads((folder / RECORD).read_text()) == json.loads((keck_run / RECORD).read_text())
+    # Per-second means of the step telemetry: two seconds, the means of their 1000 steps each.
+    raw = Table.read(keck_run / "telemetry.ecsv", format="ascii.ecsv")
+    summary = Table.read(folder / TELEMETRY, format="ascii.ecsv")
+    assert list(summary["time_s"]) == [1.0, 2.0]
+    assert summary["wfe_nm"][1] == pytest.approx(np.mean(raw["wfe_nm"][1000:]), rel=1e-12)
+    assert summary.meta["mean_strehl"] == pytest.approx(np.mean(raw["strehl"]), rel=1e-12)
+
+
+def test_kept_contrast_reads_back_exactly(keck_run, kept):
+    curve, _, _ = contrast_of_run(keck_run)
+    kept_curve = read_contrast(kept / "first" / CONTRAST)
+    assert np.array_equal(kept_curve.median, curve.median)
+    assert np.array_equal(kept_curve.p84, curve.p84)
+    assert kept_curve.n_exposures == curve.n_exposures == 1  # 2 s < the 18 s exposure
+    table = Table.read(kept / "first" / CONTRAST, format="ascii.ecsv")
+    assert table["separation_arcsec"].unit == "arcsec" and table.meta["exposure_s"] == 2.0
+
+
+def test_a_run_compared_with_itself_has_ratio_one(kept):
+    comparisons = json.loads((kept / "comparisons.json").read_text())
+    assert set(comparisons["first/second"]) == {"2", "3", "5", "10"}
+    assert all(
+        ratio == pytest.approx(1.0, abs=1e-12) for ratio in comparisons["first/second"].values()
+    )
+    assert (kept / "first_vs_second.png").is_file()
+
+
+def test_readme_tables_are_the_data_and_mark_older_definitions(kept):
+    assert summary_table(kept) in (kept / "README.md").read_text()
+    rows = {row["name"]: row for row in kept_runs(kept)}
+    assert rows["first"]["definition"] == "today's" and rows["first"]["machine"] != "not recorded"
+    # A record whose hash is not what its command resolves to today is marked as made with an
+    # older definition.
+    record_path = kept / "second" / RECORD
+    record = json.loads(record_path.read_text())
+    assert current_config_hash(record) == record["config_hash"]
+    record["config_hash"] = "0" * 16
+    record_path.write_text(json.dumps(record))
+    assert {row["name"]: row for row in kept_runs(kept)}["second"]["definition"] == "older"
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--run", "no-equals-sign"], "expected NAME=RUN_DIR"),
+        (["--compare", "only-one"], "expected two kept run names"),
+        (["--compare", "first,missing"], "no kept contrast curve"),
+    ],
+)
+def test_results_refuses_bad_input_in_one_line(kept, run_cli, arguments, message):
+    before = (kept / "README.md").read_text()
+    result = run_cli("psisim", "results", str(kept), *arguments)
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert (kept / "README.md").read_text() == before  # nothing already written is lost
+
+
+def test_repository_results_parse_and_their_readme_is_the_data():
+    if not (REPOSITORY_RESULTS / "README.md").is_file():
+        pytest.skip("no results/ kept yet")
+    runs = kept_runs(REPOSITORY_RESULTS)
+    assert runs, "results/README.md without kept runs"
+    for run in runs:
+        read_contrast(REPOSITORY_RESULTS / run["name"] / CONTRAST)
+    assert summary_table(REPOSITORY_RESULTS) in (REPOSITORY_RESULTS / "README.md").read_text()
