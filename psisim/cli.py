@@ -57,9 +57,11 @@ def _run(args: argparse.Namespace) -> int:
     run = Run(args.out)
     if args.resume:
         config = run.prepare(None, args.engine, command_line(), resume=True)
+        segments = _segmenting(config, run.record, args)
     else:
         config = simulation_config_of(args, args.scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
+        segments = _segmenting(config, {}, args)
         if config.sampling_warning:
             print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
         config = run.prepare(config, args.engine, command_line(), resume=False)
@@ -67,11 +69,20 @@ def _run(args: argparse.Namespace) -> int:
     update, close = _progress_bar(None, "calibration")
     engine = engine_class(record_engine(run, args))(config, store, progress=update)
     close()
-    update, close = _progress_bar(config.steps, f"{config.system} {config.scenario}")
-    try:
-        record = run.execute(engine, progress=update)
-    finally:
-        close()
+    if segments is not None:
+        from psisim.segments import execute_segmented
+        from psisim.sweep import dask_client
+
+        with dask_client(args.scheduler, args.workers) as client:
+            record = execute_segmented(
+                run, engine, store.root, client, *segments, report=_to_stderr
+            )
+    else:
+        update, close = _progress_bar(config.steps, f"{config.system} {config.scenario}")
+        try:
+            record = run.execute(engine, progress=update)
+        finally:
+            close()
     print(
         f"{args.out}: {config.steps} steps of {config.system} in {config.scenario} "
         f"({record['wall_time_s']:.1f} s wall time)"
@@ -84,6 +95,36 @@ def _run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _segmenting(config, record: dict, args) -> tuple[int, float] | None:
+    """(segments, burn-in [s]) of a segmented run, or None: from the command line for a new run
+    (checked before anything is written), from the record on --resume (where a different
+    --segments is refused)."""
+    from psisim.segments import segment_bounds
+
+    if args.workers is not None and args.workers < 1:
+        raise DesignError(f"--workers {args.workers}: expected 1 or more")
+    recorded = record.get("segments")
+    if recorded is not None:
+        if args.segments not in (None, recorded["count"]):
+            raise DesignError(
+                f"--segments {args.segments}: this run was started as {recorded['count']} "
+                "segments; resume it with those"
+            )
+        return recorded["count"], recorded["burn_in_s"]
+    if args.segments is None:
+        return None
+    if args.resume:
+        raise DesignError("--segments: this run was started unsegmented; resume it without")
+    if args.burn_in < 0:
+        raise DesignError(f"--burn-in {args.burn_in:g}: must be zero or more seconds")
+    segment_bounds(config, args.segments)  # refuses a count the run cannot be cut into
+    return args.segments, args.burn_in
+
+
+def _to_stderr(text: str) -> None:
+    print(f"psisim: {text}", file=sys.stderr)
 
 
 def record_engine(run, args) -> str:
@@ -363,24 +404,17 @@ def _tune_piston(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from psisim.calibration import default_store_path
-    from psisim.sweep import load_sweep, make_client, run_sweep
+    from psisim.sweep import dask_client, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)  # every point checked before a cluster starts
-    if args.workers is not None and args.workers < 1:
-        raise DesignError(f"--workers {args.workers}: expected 1 or more")
     out = Path(args.out or Path("sweeps") / sweep.name)
     store = args.calibration_dir or default_store_path()
-    client = make_client(args.scheduler, args.workers)
-    try:
+    with dask_client(args.scheduler, args.workers) as client:
         print(
             f"{sweep.name}: {len(sweep.points)} points; Dask dashboard {client.dashboard_link}",
             file=sys.stderr,
         )
         rows = run_sweep(sweep, out, client, store, lambda line: print(line, file=sys.stderr))
-    finally:
-        client.close()
-        if args.scheduler is None:
-            client.cluster.close()
     failed = sum(row["status"] == "failed" for row in rows)
     print(f"{out / 'summary.csv'}: {len(rows) - failed} points done, {failed} failed")
     return 1 if failed else 0
@@ -404,6 +438,24 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
     run.add_argument("--engine", choices=ENGINES, default="fast")
     run.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    run.add_argument(
+        "--segments",
+        type=int,
+        metavar="N",
+        help="run as N contiguous time segments, as Dask tasks (finished ones kept)",
+    )
+    run.add_argument(
+        "--burn-in",
+        type=float,
+        default=0.1,
+        metavar="SECONDS",
+        help="loop closed from a flat DM this long before each segment, not recorded (0.1)",
+    )
+    scheduler = run.add_mutually_exclusive_group()
+    scheduler.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    scheduler.add_argument(
+        "--workers", type=int, metavar="K", help="local worker processes (default: one per core)"
+    )
     _add_calibration_dir(run)
     run.set_defaults(run=_run)
 

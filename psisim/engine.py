@@ -245,6 +245,16 @@ class Engine:
             "coronagraph": coronagraphic,
         }
 
+    def skip_to(self, step_index: int) -> None:
+        """Go to ``step_index`` without the optics, the DM left as it is (flat in a new engine):
+        the turbulence moved there (frozen flow: the layers only move, extruding as they go) and
+        the non-atmospheric errors drawn as a run that had stepped there would have drawn them.
+        The next `step` is step ``step_index + 1``. For segmented runs (`psisim.segments`)."""
+        for index in range(self.step_index + 1, step_index + 1):
+            self.aberrations.wavefront(index / self.config.frame_rate)
+        self.atmosphere.evolve_until(step_index / self.config.frame_rate)
+        self.step_index = step_index
+
     def state(self) -> dict:
         """The evolving state (for checkpoints): everything a resumed run needs."""
         return {

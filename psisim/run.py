@@ -48,7 +48,7 @@ TELEMETRY_COLUMNS = ("time_s", "strehl", "wfe_nm", "slopes_rms")
 
 
 @contextlib.contextmanager
-def _interrupts_between_steps():
+def held_interrupts():
     """Hold SIGINT (Ctrl-C) and SIGTERM (``kill``, a batch scheduler) until the step in progress
     and its telemetry are complete, so that the checkpoint taken then is consistent: a
     KeyboardInterrupt raised inside a step would leave the engine one step ahead of the
@@ -290,7 +290,7 @@ class Run:
         if progress is not None:
             progress(engine.step_index)
         try:
-            with engine.stepping(), _interrupts_between_steps() as interrupted:
+            with engine.stepping(), held_interrupts() as interrupted:
                 while engine.step_index < config.steps:
                     accumulator.add(engine.step())
                     if progress is not None:
@@ -302,20 +302,27 @@ class Run:
         except KeyboardInterrupt:
             self._checkpoint(engine, accumulator)
             record["wall_time_s"] = wall_before + time.perf_counter() - wall_start
-            _write_json(self.folder / RUN_FILE, record)
+            self.write_record(record)
             raise
         accumulator.close_plane()
+        record["wall_time_s"] = wall_before + time.perf_counter() - wall_start
+        return self.finish(engine, accumulator, record)
+
+    def write_record(self, record: dict) -> None:
+        _write_json(self.folder / RUN_FILE, record)
+
+    def finish(self, engine, accumulator, record: dict) -> dict:
+        """Write the products of the run's whole loop (``accumulator``), mark it complete."""
         self._write_products(engine, accumulator)
         record.setdefault("machine", machine_description())  # records made before it was kept
         record.update(
             loop=loop_health(accumulator.telemetry["wfe_nm"]),
             status="complete",
-            wall_time_s=wall_before + time.perf_counter() - wall_start,
             finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             calibration_reused=engine.calibration_reused,
         )
-        _write_json(self.folder / RUN_FILE, record)
-        checkpoint.unlink(missing_ok=True)
+        self.write_record(record)
+        (self.folder / CHECKPOINT_FILE).unlink(missing_ok=True)
         return record
 
     def _checkpoint(self, engine, accumulator) -> None:

@@ -28,6 +28,7 @@ error; the others go on. ``summary.csv`` and ``summary.parquet`` hold one row pe
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
@@ -363,6 +364,20 @@ def plot_sweep(table, keys, out: Path) -> list[Path]:
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in key)
         paths.append(save_png(figure, out / f"contrast_vs_{safe}.png"))
     return paths
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, workers: int | None):
+    """`make_client`, closed on leaving, with the local cluster it started."""
+    if workers is not None and workers < 1:
+        raise DesignError(f"--workers {workers}: expected 1 or more")
+    client = make_client(scheduler, workers)
+    try:
+        yield client
+    finally:
+        client.close()
+        if scheduler is None:
+            client.cluster.close()
 
 
 def make_client(scheduler: str | None, workers: int | None):
