@@ -11,14 +11,15 @@ first segment draws the sequential run's; segment k > 0 its own stream, seeded b
 All segments share one calibration (made before any segment starts). Each finished segment is
 kept as ``RUN/segments/NNN.pkl`` (its telemetry, image planes and last frame), so a run that is
 interrupted resumes with the segments not yet kept; when all are there, they are assembled in
-time order into the ordinary products of the run folder (`psisim.run.Run`), and ``run.json``
-records the segments and the burn-in.
+time order into the ordinary products of the run folder (`psisim.run.Run`), ``run.json``
+records the segments and the burn-in, and the kept segments are removed.
 """
 
 from __future__ import annotations
 
 import itertools
 import pickle
+import shutil
 import time
 from pathlib import Path
 
@@ -148,4 +149,6 @@ def execute_segmented(
             parts.append(pickle.load(handle))
     accumulator = assembled(parts, engine.camera.shape, config.steps_per_second)
     record["segments"]["wall_time_s"] = [part["wall_time_s"] for part in parts]
-    return run.finish(engine, accumulator, record)
+    record = run.finish(engine, accumulator, record)
+    shutil.rmtree(Path(folder) / SEGMENTS_FOLDER)  # the products now hold all of it
+    return record

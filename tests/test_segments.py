@@ -95,6 +95,7 @@ def test_a_segmented_run_is_the_sequential_run_within_its_scatter(runs):
     record = json.loads((runs / "segmented" / "run.json").read_text())
     assert record["status"] == "complete" and record["segments"]["count"] == 3
     assert record["segments"]["burn_in_s"] == 0.1
+    assert not (runs / "segmented" / "segments").exists()  # assembled, then removed
 
 
 def test_a_killed_segmented_run_resumes_to_the_same_products(runs):
