@@ -6,6 +6,7 @@ to seconds; it is the smallest one whose loop stays stable in the validation see
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,6 +157,46 @@ def test_figures_of_one_and_of_two_runs(run_dir, tmp_path, run_cli, store):
     assert {path.name for path in out.iterdir()} == names
     for name in names:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_figures_show_the_runs_data(run_dir, tmp_path, monkeypatch):
+    # What each figure draws, read off the figure before it is saved: the telemetry's Strehl and
+    # WFE against time, the snapshot's images and slope maps, the median contrast (normalised to 1
+    # at 2 lambda/D in a comparison).
+    from psisim import figures
+    from psisim.exposures import contrast_of_run
+
+    drawn = {}
+    save = figures.save_png
+
+    def keep(figure, path):
+        drawn[Path(path).name] = figure.axes
+        return save(figure, path)
+
+    monkeypatch.setattr(figures, "save_png", keep)
+    telemetry = Table.read(run_dir / "telemetry.ecsv")
+    figures.plot_telemetry(run_dir, tmp_path / "telemetry.png")
+    strehl, wfe = (axis.lines[0] for axis in drawn["telemetry.png"])
+    assert np.array_equal(strehl.get_xdata(), telemetry["time_s"])
+    assert np.array_equal(strehl.get_ydata(), telemetry["strehl"])
+    assert np.array_equal(wfe.get_ydata(), telemetry["wfe_nm"])
+    assert drawn["telemetry.png"][1].get_ylabel() == "residual WFE [nm RMS]"
+    figures.plot_snapshot(run_dir, tmp_path / "snapshot.png")
+    panels = [axis for axis in drawn["snapshot.png"] if axis.images]
+    with fits.open(run_dir / "snapshot.fits") as hdus:
+        coronagraph, slopes = hdus[0].data, hdus["SLOPES"].data
+    assert len(panels) == 4
+    shown = np.clip(coronagraph.astype(float), 1e-7, None)  # the log scale's floor
+    assert np.array_equal(panels[0].images[0].get_array(), shown)
+    for panel, plane in zip(panels[1:3], slopes, strict=True):
+        shown = np.ma.filled(panel.images[0].get_array().astype(float), np.nan)
+        assert np.array_equal(shown, plane, equal_nan=True) and np.isfinite(plane).any()
+    curve, _, _ = contrast_of_run(run_dir)
+    figures.plot_contrast({"a": curve, "b": curve}, tmp_path / "c.png", normalise_at=2.0)
+    first = drawn["c.png"][0].lines[0]
+    assert np.allclose(first.get_ydata(), curve.median / curve.at(2.0))
+    at_two = np.interp(2.0, first.get_xdata(), np.log(first.get_ydata()))
+    assert at_two == pytest.approx(0, abs=1e-9)
 
 
 def test_tune_piston_recovers_the_piston_of_the_reference(tmp_path, run_cli, store):

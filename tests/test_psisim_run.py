@@ -101,10 +101,10 @@ def test_calibration_is_stored_and_reused(store):
     second = _engine(store, ["scenario.atmosphere.seeing=0.8 arcsec"])  # same calibration key
     assert second.calibration_reused
     assert np.array_equal(first.reconstructor, second.reconstructor)
-    other = _engine(store, ["simulation.rcond=0.01"])
-    assert (
-        not other.calibration_reused or other.config.calibration_key != first.config.calibration_key
-    )
+    other = _engine(store, ["simulation.rcond=0.01"])  # rcond is in the key: calibrated anew
+    assert other.config.calibration_key != first.config.calibration_key
+    assert not other.calibration_reused
+    assert not np.array_equal(other.reconstructor, first.reconstructor)
 
 
 def _psisim(*args, cwd=None):

@@ -162,9 +162,9 @@ def test_a_run_section_shows_the_run_against_its_budget(run_report, keck_run):
     table = document.table(caption_start="Contrast of 1 exposure(s) of 2 s")
     for cells in table[1:]:
         separation = float(cells[0])
-        assert float(cells[1]) == pytest.approx(
-            np.interp(separation, curve.separation_lambda_d, curve.median), rel=1e-3
-        )
+        # The report reads the median curve as `MedianContrast.at` does, in log contrast.
+        logarithmic = np.interp(separation, curve.separation_lambda_d, np.log10(curve.median))
+        assert float(cells[1]) == pytest.approx(10**logarithmic, rel=1e-3)
     text = run_report.read_text()
     # The small configuration is not the definition's: the report says its budget is not the run's.
     assert "the run changes the definition&#39;s actuators_across, pupil_px" in text
