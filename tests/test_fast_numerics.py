@@ -103,6 +103,7 @@ def baseline_strehl(keck_calibration):
     return strehl
 
 
+@pytest.mark.slow
 def test_half_precision_loop_keeps_the_strehl_of_a_keck_second(
     store, keck_calibration, baseline_strehl
 ):
@@ -174,6 +175,7 @@ def test_an_asymmetric_pupil_is_calibrated_without_the_symmetry(monkeypatch):
     assert sum(len(b) for b in batches) == engine.actuator_count
 
 
+@pytest.mark.slow
 def test_jacobian_loop_keeps_the_strehl_of_a_keck_second(keck_calibration, baseline_strehl):
     engine = keck_calibration["jacobian"]
     assert engine.interaction_method == "jacobian"
@@ -265,6 +267,7 @@ def test_filter_atmosphere_equals_hcipys_layer_over_1000_steps_and_extrusions():
 # --- psisim calibrate ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_calibrate_builds_then_finds_the_calibration(run_cli, tmp_path):
     arguments = ["calibrate", "--system", "keck2"]
     for override in SMALL:

@@ -32,6 +32,7 @@ def _residuals(tmp_path, oversampling: int, steps: int = 600) -> np.ndarray:
     return np.array([engine.step()["wfe_nm"] for _ in range(steps)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("oversampling", "diverges"), [(1, True), (2, False)])
 def test_the_paper_sampling_needs_finer_optics_than_the_detector(tmp_path, oversampling, diverges):
     wfe = _residuals(tmp_path, oversampling)

@@ -199,6 +199,7 @@ def test_figures_show_the_runs_data(run_dir, tmp_path, monkeypatch):
     assert at_two == pytest.approx(0, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_tune_piston_recovers_the_piston_of_the_reference(tmp_path, run_cli, store):
     # A reference made with 300 nm of pistons and one seed; the grid runs with another seed (other
     # pistons of the same RMS, other noise). Without turbulence the pistons dominate the contrast.

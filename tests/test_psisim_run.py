@@ -160,6 +160,7 @@ def test_run_products(tmp_path, store):
         assert hdus["UNABERRATED"].data.max() == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_resume_after_a_kill_reproduces_the_products(tmp_path, store):
     common = ("--duration", "0.3", "--set", "simulation.checkpoint_interval=0.02 s")
     reference = tmp_path / "uninterrupted"
@@ -191,6 +192,7 @@ def test_resume_after_a_kill_reproduces_the_products(tmp_path, store):
             assert np.array_equal(x[0].data, y[0].data)
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_run_with_a_checkpoint_even_when_started_ignoring_sigint(tmp_path, store):
     # What a scheduler's or `kill`'s SIGTERM does, to a run started in the background by a shell
     # without job control (which starts it with SIGINT ignored): the run stops as for Ctrl-C,
@@ -244,6 +246,7 @@ def test_bad_configurations_are_refused(tmp_path, args, message):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_resume_needs_an_interrupted_run_and_out_must_be_new(tmp_path, store):
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -49,6 +49,7 @@ def kept(keck_run, tmp_path_factory):
     return results
 
 
+@pytest.mark.slow
 def test_kept_run_holds_its_record_summaries_and_figures(keck_run, kept):
     folder = kept / "first"
     for name in (RECORD, TELEMETRY, CONTRAST, "snapshot.png", "telemetry.png", "contrast.png"):
@@ -62,6 +63,7 @@ def test_kept_run_holds_its_record_summaries_and_figures(keck_run, kept):
     assert summary.meta["mean_strehl"] == pytest.approx(np.mean(raw["strehl"]), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_kept_contrast_reads_back_exactly(keck_run, kept):
     curve, _, _ = contrast_of_run(keck_run)
     kept_curve = read_contrast(kept / "first" / CONTRAST)
@@ -72,6 +74,7 @@ def test_kept_contrast_reads_back_exactly(keck_run, kept):
     assert table["separation_arcsec"].unit == "arcsec" and table.meta["exposure_s"] == 2.0
 
 
+@pytest.mark.slow
 def test_a_run_compared_with_itself_has_ratio_one(kept):
     comparisons = json.loads((kept / "comparisons.json").read_text())
     assert set(comparisons["first/second"]) == {"2", "3", "5", "10"}
@@ -81,6 +84,7 @@ def test_a_run_compared_with_itself_has_ratio_one(kept):
     assert (kept / "first_vs_second.png").is_file()
 
 
+@pytest.mark.slow
 def test_readme_tables_are_the_data_and_mark_older_definitions(kept):
     assert summary_table(kept) in (kept / "README.md").read_text()
     rows = {row["name"]: row for row in kept_runs(kept)}
@@ -95,6 +99,7 @@ def test_readme_tables_are_the_data_and_mark_older_definitions(kept):
     assert {row["name"]: row for row in kept_runs(kept)}["second"]["definition"] == "older"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "arguments, message",
     [

@@ -77,6 +77,7 @@ def runs(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_a_segmented_run_is_the_sequential_run_within_its_scatter(runs):
     sequential = Table.read(runs / "sequential" / "telemetry.ecsv")
     segmented = Table.read(runs / "segmented" / "telemetry.ecsv")
@@ -98,6 +99,7 @@ def test_a_segmented_run_is_the_sequential_run_within_its_scatter(runs):
     assert not (runs / "segmented" / "segments").exists()  # assembled, then removed
 
 
+@pytest.mark.slow
 def test_a_killed_segmented_run_resumes_to_the_same_products(runs):
     folder = runs / "killed"
     calibration = ["--calibration-dir", str(runs / "calibration")]

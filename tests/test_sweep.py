@@ -42,6 +42,7 @@ def client():
     client.cluster.close()
 
 
+@pytest.mark.slow
 def test_the_summary_matches_the_points_run_one_by_one(tmp_path, client):
     sweep = load_sweep(_sweep_file(tmp_path, GRID))
     store = tmp_path / "calibration"
@@ -102,6 +103,7 @@ def test_bad_sweep_files_are_refused_before_a_cluster_starts(tmp_path, run_cli, 
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_without_redoing_finished_points(tmp_path):
     path = _sweep_file(tmp_path, GRID, duration="0.4 s")
     out, store = tmp_path / "out", tmp_path / "calibration"
