@@ -187,6 +187,11 @@ def simulation_config(
         ]
     if missing:
         raise DesignError(f"{system.source}: a simulation needs {', '.join(missing)}")
+    if wfs.pyramid_faces != 4:
+        raise DesignError(
+            f"{system.source}: [wfs] pyramid_faces = {wfs.pyramid_faces}: the simulation models "
+            "the 4-sided pyramid only (as the paper does); psidesign lays out the 3-sided one"
+        )
     duration_s = float(scenario.duration.to_value(u.s)) if duration is None else float(duration)
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise DesignError(f"--duration {duration}: expected a positive number of seconds")

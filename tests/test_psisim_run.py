@@ -235,6 +235,8 @@ def test_sigterm_stops_a_run_with_a_checkpoint_even_when_started_ignoring_sigint
         (["--set", "scenario.atmosphere.seeing=-1 arcsec"], "positive angle"),
         (["--set", "wfs.pupil_separation_px=20"], "overlap"),
         (["--engine", "warp"], "invalid choice"),
+        # A definition value the simulator does not honour is refused, not run as something else.
+        (["--set", "wfs.pyramid_faces=3"], "models the 4-sided pyramid only"),
     ],
 )
 def test_bad_configurations_are_refused(tmp_path, args, message):
