@@ -102,9 +102,9 @@ def _segmenting(config, record: dict, args) -> tuple[int, float] | None:
     (checked before anything is written), from the record on --resume (where a different
     --segments is refused)."""
     from psisim.segments import segment_bounds
+    from psisim.sweep import check_workers
 
-    if args.workers is not None and args.workers < 1:
-        raise DesignError(f"--workers {args.workers}: expected 1 or more")
+    check_workers(args.workers)
     recorded = record.get("segments")
     if recorded is not None:
         if args.segments not in (None, recorded["count"]):

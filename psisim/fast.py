@@ -137,18 +137,16 @@ class FastPyramid(PyramidWFS):
         b, n = self.config.optics_oversampling, self.output_grid.shape[0]
         if region == "pupils":
             origins = np.array(self.pupil_origins())
-            self._row_starts, self._column_starts = (
-                b * np.unique(origins[:, axis]) for axis in (0, 1)
-            )
+            self._row_starts, column_starts = (b * np.unique(origins[:, axis]) for axis in (0, 1))
             self._band = b * self.config.pupil_px
         elif region == "all":
-            self._row_starts = self._column_starts = np.array([0])
+            self._row_starts = column_starts = np.array([0])
             self._band = n
         else:
             raise ValueError(f"unknown detector region {region!r}")
         self._rows, self._columns = (
             np.concatenate([np.arange(first, first + self._band) for first in starts])
-            for starts in (self._row_starts, self._column_starts)
+            for starts in (self._row_starts, column_starts)
         )
         detector = n // b
         rows, columns = self._rows[::b] // b, self._columns[::b] // b

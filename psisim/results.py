@@ -54,6 +54,8 @@ RECORD, TELEMETRY, CONTRAST, COMPARISONS = (
 def per_second_telemetry(run_folder) -> Table:
     """The run's telemetry as means over each second (time_s is the second's end), with the
     run's mean Strehl and WFE in its metadata."""
+    from psisim.run import means_of_telemetry
+
     table = Table.read(Path(run_folder) / "telemetry.ecsv", format="ascii.ecsv")
     time_s = np.asarray(table["time_s"], float)
     second = np.ceil(np.round(time_s, 9)).astype(int)
@@ -68,9 +70,7 @@ def per_second_telemetry(run_folder) -> Table:
     )
     summary["time_s"].unit, summary["wfe_nm"].unit = "s", "nm"
     summary.meta.update(table.meta)
-    summary.meta["mean_strehl"] = float(np.mean(table["strehl"]))
-    summary.meta["mean_wfe_nm"] = float(np.mean(table["wfe_nm"]))
-    summary.meta["steps"] = len(table)
+    summary.meta.update(means_of_telemetry(table), steps=len(table))
     return summary
 
 

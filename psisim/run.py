@@ -222,7 +222,11 @@ def loop_health(wfe_nm) -> dict:
 
 def telemetry_means(folder) -> dict:
     """Mean Strehl ratio and mean residual WFE [nm] over a complete run's telemetry."""
-    table = Table.read(Path(folder) / "telemetry.ecsv", format="ascii.ecsv")
+    return means_of_telemetry(Table.read(Path(folder) / "telemetry.ecsv", format="ascii.ecsv"))
+
+
+def means_of_telemetry(table) -> dict:
+    """Mean Strehl ratio and mean residual WFE [nm] of a telemetry table."""
     return {
         "mean_strehl": float(np.mean(table["strehl"])),
         "mean_wfe_nm": float(np.mean(table["wfe_nm"])),

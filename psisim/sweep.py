@@ -366,11 +366,16 @@ def plot_sweep(table, keys, out: Path) -> list[Path]:
     return paths
 
 
+def check_workers(workers: int | None) -> None:
+    """Refuse a local worker count below one (``--workers``)."""
+    if workers is not None and workers < 1:
+        raise DesignError(f"--workers {workers}: expected 1 or more")
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None):
     """`make_client`, closed on leaving, with the local cluster it started."""
-    if workers is not None and workers < 1:
-        raise DesignError(f"--workers {workers}: expected 1 or more")
+    check_workers(workers)
     client = make_client(scheduler, workers)
     try:
         yield client
