@@ -47,13 +47,23 @@ def guarded(prog: str, command: Callable[[], int], interrupted: str = "") -> int
         return 1
 
 
-def add_system_options(parser: argparse.ArgumentParser, default: str = "psi-red") -> None:
-    """--system and --set; a --set key starting with 'scenario.' changes the scenario."""
+def add_system_options(
+    parser: argparse.ArgumentParser, default: str = "psi-red", scenario: bool = True
+) -> None:
+    """--system and --set; where the command uses a scenario, a --set key starting with
+    'scenario.' changes it."""
     parser.add_argument(
         "--system",
         default=default,
         metavar="NAME|PATH",
         help=f"built-in system name or path of a TOML definition (default: {default})",
+    )
+    where = (
+        "keys starting with scenario. change the scenario "
+        "(--set 'scenario.atmosphere.seeing=0.7 arcsec', quoted)"
+        if scenario
+        else "system keys only: this command uses no scenario (psidesign budget and report "
+        "take scenario. keys)"
     )
     parser.add_argument(
         "--set",
@@ -61,16 +71,28 @@ def add_system_options(parser: argparse.ArgumentParser, default: str = "psi-red"
         default=[],
         metavar="KEY=VALUE",
         dest="overrides",
-        help="override a value, such as dm.actuators_across=128; keys starting with scenario. "
-        "change the scenario (--set 'scenario.atmosphere.seeing=0.7 arcsec', quoted); repeatable",
+        help=f"override a value, such as dm.actuators_across=128; {where}; repeatable",
     )
+
+
+def system_overrides_only(command: str, overrides: list[str]) -> list[str]:
+    """The --set assignments of a command that uses no scenario; a scenario key is refused."""
+    from psidesign.definitions.documents import split_overrides
+
+    system, scenario = split_overrides(overrides)
+    if scenario:
+        raise DesignError(
+            f"--set scenario.{scenario[0]}: {command} uses no scenario "
+            "(scenario. keys change psidesign budget and report)"
+        )
+    return system
 
 
 def _relay(args: argparse.Namespace) -> str:
     from psidesign.definitions.system import load_system
     from psidesign.first_order.design import design_first_order, relay_json_extra, relay_rows
 
-    system = load_system(args.system, args.overrides)
+    system = load_system(args.system, system_overrides_only("relay", args.overrides))
     design = design_first_order(system)
     args.failed_requirements = [check.name for check in design.requirements if not check.passed]
     output = render(
@@ -149,11 +171,15 @@ def _budget(args: argparse.Namespace) -> str:
 
 
 def _report(args: argparse.Namespace) -> str:
+    from psidesign.definitions.documents import split_overrides
     from psidesign.definitions.system import read_system
     from psidesign.report.document import build_report, write_report
 
-    raw, source = read_system(args.system, args.overrides)
-    document = build_report(raw, source, args.runs, shlex.join(args.command_line))
+    system_overrides, scenario_overrides = split_overrides(args.overrides)
+    raw, source = read_system(args.system, system_overrides)
+    document = build_report(
+        raw, source, args.runs, shlex.join(args.command_line), scenario_overrides
+    )
     path = write_report(args.out, document)
     return f"{path}: design report of {raw['name']} ({len(args.runs)} run(s))"
 
@@ -175,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     relay = commands.add_parser(
         "relay", help="DM, ellipse relay, WFS reimager and detector layout, with requirement checks"
     )
-    add_system_options(relay)
+    add_system_options(relay, scenario=False)
     relay.add_argument(
         "--format", choices=FORMATS, default="table", help="output format (default: table)"
     )

@@ -103,6 +103,7 @@ def test_plot_writes_a_png(run_cli, tmp_path):
         ["--system", "no-such-system"],
         ["--system", "missing.toml"],
         ["--set", "dm.colour=red"],
+        ["--set", "scenario.atmosphere.seeing=0.7 arcsec"],  # the relay uses no scenario
         ["--set", "wfs.pupil_px=0"],
         ["--set", "wfs.pupil_px=300"],
         ["--set", "telescope.diameter=30"],
@@ -143,3 +144,44 @@ def test_relay_check_exits_1_when_a_requirement_fails(run_cli):
     table_only = run_cli("psidesign", "relay", "--set", "dm.actuators_across=128")
     assert table_only.returncode == 0 and table_only.stdout == failing.stdout
     assert run_cli("psidesign", "relay", "--check").returncode == 0  # PSI-Red meets all three
+
+
+@pytest.mark.parametrize(
+    "key, expected",
+    [
+        ("dm.actuatros_across", "did you mean 'dm.actuators_across'"),
+        ("dmm.actuators_across", "did you mean 'dm.actuators_across'"),
+        ("scenario.atmosphere.seeeing", "did you mean 'seeing'?"),
+        ("colour", "no close match among"),
+    ],
+)
+def test_an_unknown_key_names_the_closest_keys_not_all_of_them(run_cli, key, expected):
+    result = run_cli("psidesign", "budget", "--set", f"{key}=1")
+    assert result.returncode == 2
+    assert expected in result.stderr
+    assert len(result.stderr) < 400, result.stderr  # not the 57 known keys one by one
+    assert "dm.actuator_pitch, dm.actuators_across" not in result.stderr
+
+
+def test_relay_refuses_a_scenario_key_naming_the_commands_that_take_it(run_cli):
+    result = run_cli("psidesign", "relay", "--set", "scenario.atmosphere.seeing=1 arcsec")
+    assert result.returncode == 2
+    assert "relay uses no scenario" in result.stderr and "budget and report" in result.stderr
+
+
+def test_report_budget_takes_scenario_keys(run_cli, tmp_path):
+    """The report's budget is the system's default scenario with the scenario. keys applied:
+    worse seeing, a larger servo-lag and fitting error than the default report's."""
+    default = run_cli("psidesign", "report", "--system", "keck2", "--out", "a.html")
+    seeing = run_cli(
+        "psidesign", "report", "--system", "keck2", "--out", "b.html",
+        "--set", "scenario.atmosphere.seeing=1.2 arcsec",
+    )  # fmt: skip
+    assert default.returncode == 0 and seeing.returncode == 0, seeing.stderr
+    budget = run_cli(
+        "psidesign", "budget", "--system", "keck2", "--format", "json",
+        "--set", "scenario.atmosphere.seeing=1.2 arcsec",
+    )  # fmt: skip
+    total = json.loads(budget.stdout)["total_wfe_nm"]
+    assert f">{total:.1f}<" in (tmp_path / "b.html").read_text()
+    assert (tmp_path / "a.html").read_text() != (tmp_path / "b.html").read_text()

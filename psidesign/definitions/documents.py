@@ -9,6 +9,7 @@ module reads them, finds the built-ins through the package (never the current fo
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 import os
@@ -30,6 +31,30 @@ def spec(kind: str, default: Any = dataclasses.MISSING, *, choices: tuple = (), 
     return field(default=default, metadata=metadata)
 
 
+def unknown_name(where: str, what: str, name: str, known) -> DesignError:
+    """The one-line error for an unknown key or section: it names the closest known names, or all
+    of them when there are few, never a page of them."""
+    known = sorted(set(known))
+    close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
+    if close:
+        quoted = [repr(c) for c in close]
+        hint = (
+            "did you mean "
+            + (
+                " or ".join(quoted)
+                if len(quoted) < 3
+                else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+            )
+            + "?"
+        )
+    elif len(known) <= 12:
+        hint = f"known: {', '.join(known)}"
+    else:
+        groups = sorted({k.partition(".")[0] + (".*" if "." in k else "") for k in known})
+        hint = f"no close match among {len(known)} known names: {', '.join(groups)}"
+    return DesignError(f"{where}: unknown {what} '{name}' ({hint})")
+
+
 def build_section(cls: type, raw: Any, where: str):
     """Build a section dataclass from a TOML table, checking every key against its kind."""
     if not isinstance(raw, Mapping):
@@ -37,7 +62,7 @@ def build_section(cls: type, raw: Any, where: str):
     fields = {f.name: f for f in dataclasses.fields(cls) if "kind" in f.metadata}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
-        raise DesignError(f"{where}: unknown key '{unknown[0]}' (known keys: {', '.join(fields)})")
+        raise unknown_name(where, "key", unknown[0], fields)
     values = {}
     for name, declared in fields.items():
         if name not in raw:

@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 
 import astropy.units as u
 
-from psidesign.definitions.documents import build_section, parse_override, read_definition, spec
+from psidesign.definitions.documents import (
+    build_section,
+    parse_override,
+    read_definition,
+    spec,
+    unknown_name,
+)
 from psidesign.definitions.values import parse_value
 from psidesign.errors import DesignError
 
@@ -131,9 +137,7 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
     known = {"name", "description", "duration", "seed", "exposure", *_SECTIONS}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise DesignError(
-            f"{source}: unknown section or key '{unknown[0]}' (known: {', '.join(sorted(known))})"
-        )
+        raise unknown_name(source, "section or key", unknown[0], known)
     for key in ("name", "description", "duration", "seed", "atmosphere", "guide_star"):
         if key not in raw:
             raise DesignError(f"{source}: missing '{key}'")

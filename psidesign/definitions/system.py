@@ -30,6 +30,7 @@ from psidesign.definitions.documents import (
     parse_override,
     read_definition,
     spec,
+    unknown_name,
 )
 from psidesign.definitions.values import parse_value
 from psidesign.errors import DesignError
@@ -274,9 +275,7 @@ def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
     known = set(_SECTIONS) | set(_TOP_LEVEL) | {"surfaces", "coatings"}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise DesignError(
-            f"{source}: unknown section or key '{unknown[0]}' (known: {', '.join(sorted(known))})"
-        )
+        raise unknown_name(source, "section or key", unknown[0], known)
     for name in ("name", "description", *_REQUIRED_SECTIONS):
         if name not in raw:
             raise DesignError(f"{source}: missing '{name}'")
@@ -377,9 +376,7 @@ def _apply_override(raw: dict, key: str, value: Any) -> None:
     names = [f.name for f in dataclasses.fields(cls)] if cls else []
     if not dot or name not in names:
         known = [f"{s}.{f.name}" for s, c in _SECTIONS.items() for f in dataclasses.fields(c)]
-        raise DesignError(
-            f"--set {key}: unknown key (known keys: {', '.join([*_TOP_LEVEL, *known])})"
-        )
+        raise unknown_name("--set", "key", key, [*_TOP_LEVEL, *known])
     target = raw.setdefault(section, {})
     if not isinstance(target, dict):
         raise DesignError(f"--set {key}: [{section}] is not a table in the definition")

@@ -218,10 +218,17 @@ def _software_versions() -> dict:
     }
 
 
-def build_report(raw: dict, source: str, run_folders: Sequence = (), command: str = "") -> str:
+def build_report(
+    raw: dict,
+    source: str,
+    run_folders: Sequence = (),
+    command: str = "",
+    scenario_overrides: Sequence[str] = (),
+) -> str:
     """The HTML report of the system defined by ``raw`` (from
-    `psidesign.definitions.system.read_system`), with a section per run folder. Runs are checked
-    before anything is computed."""
+    `psidesign.definitions.system.read_system`), with a section per run folder; the budget is
+    that of the system's default scenario with ``scenario_overrides`` (``KEY=VALUE``, without the
+    ``scenario.`` prefix) applied. Runs are checked before anything is computed."""
     from psidesign.budget.error_budget import budget_tables, compute_budget
     from psidesign.definitions.scenario import scenario_for
     from psidesign.first_order.design import design_first_order, relay_rows
@@ -237,6 +244,14 @@ def build_report(raw: dict, source: str, run_folders: Sequence = (), command: st
     )
 
     system = system_from_mapping(raw, source)
+    if scenario_overrides and system.default_scenario is None:
+        raise DesignError(
+            f"--set scenario.{scenario_overrides[0]}: {source} has no default_scenario, so the "
+            "report has no budget for it to change"
+        )
+    scenario = (
+        None if system.default_scenario is None else scenario_for(system, None, scenario_overrides)
+    )
     sections = [read_run_section(folder, system) for folder in run_folders]
     design = design_first_order(system)
     rows = relay_rows(design)
@@ -275,8 +290,8 @@ def build_report(raw: dict, source: str, run_folders: Sequence = (), command: st
         )
         comparison = astropy_table(comparison_table(compared))
     budget = []
-    if system.default_scenario is not None:
-        errors = compute_budget(system, scenario_for(system, None))
+    if scenario is not None:
+        errors = compute_budget(system, scenario)
         figures["budget"] = _image(
             "Error terms and the analytic raw contrast",
             lambda path: plot_error_budget(errors, path),

@@ -38,6 +38,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from psidesign.definitions.documents import unknown_name
 from psidesign.errors import DesignError
 
 #: Separations (lambda/D) of the summary's contrast columns.
@@ -111,9 +112,7 @@ def load_sweep(path) -> Sweep:
     known = {"name", "description", "system", "scenario", "seed", "set", "grid", "points"}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise DesignError(
-            f"{source}: unknown key '{unknown[0]}' (known: {', '.join(sorted(known))})"
-        )
+        raise unknown_name(source, "key", unknown[0], known)
     if not isinstance(raw.get("system"), str):
         raise DesignError(f"{source}: 'system' (a built-in name or a path) is required")
     seed = raw.get("seed", 0)
