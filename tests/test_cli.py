@@ -84,7 +84,7 @@ def test_table_csv_and_markdown_carry_the_same_numbers(run_cli):
     by_key = {row["key"]: row for row in rows if row["key"]}
     assert float(by_key["ellipse_focal_length_mm"]["value"]) == pytest.approx(2700.0)
     assert by_key["ellipse_focal_length_mm"]["unit"] == "mm"
-    assert sum(row["section"] == "requirements" for row in rows) == 3
+    assert sum(row["section"] == "requirements" for row in rows) == 6
     markdown = run_cli("psidesign", "relay", "--format", "markdown").stdout
     assert markdown.startswith("| section | quantity | value | unit | note |")
     assert "| relay | ellipse focal length | 2700 | mm |" in markdown
@@ -143,7 +143,7 @@ def test_relay_check_exits_1_when_a_requirement_fails(run_cli):
     assert failing.stdout.count("FAIL") == 2  # the table is still printed
     table_only = run_cli("psidesign", "relay", "--set", "dm.actuators_across=128")
     assert table_only.returncode == 0 and table_only.stdout == failing.stdout
-    assert run_cli("psidesign", "relay", "--check").returncode == 0  # PSI-Red meets all three
+    assert run_cli("psidesign", "relay", "--check").returncode == 0  # PSI-Red meets all six
 
 
 @pytest.mark.parametrize(

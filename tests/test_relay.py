@@ -64,11 +64,50 @@ def test_beam_footprint_matches_the_relay_optic_of_table_3(psi_red):
 def test_requirements_pass_for_the_paper_design(psi_red):
     checks = {check.name: check for check in psi_red.requirements}
     assert set(checks) == {
+        "shortest wavelength all warm coatings serve",
+        "longest wavelength all warm coatings serve",
+        "warm surfaces before the science instrument",
         "projected actuator pitch on M1",
         "unvignetted field of view",
         "WFS pixels per actuator across the pupil",
     }
     assert all(check.passed for check in checks.values())
+    # Section 2.5: "The PSI-Red relay adds only two warm reflective optics" against MIRAO's four,
+    # after the same three telescope mirrors.
+    surfaces = checks["warm surfaces before the science instrument"]
+    assert (surfaces.achieved, surfaces.required) == (3 + 2, "< 7 (mirao's)")
+    # The paper's "ideally 0.5-14 um", met by protected silver (0.45-25 um) on every surface.
+    assert checks["shortest wavelength all warm coatings serve"].achieved == pytest.approx(0.45)
+    assert checks["longest wavelength all warm coatings serve"].achieved == pytest.approx(25)
+    assert psi_red.system.requirements.light_division.startswith("long-pass dichroic")
+
+
+def test_a_gold_mirror_fails_the_broad_wavelength_requirement(definition_copy):
+    """Gold reflects poorly below ~0.6 um: one gold fold in the beam and the relay no longer
+    serves 0.5 um, whatever the other coatings."""
+    gold = (
+        '[coatings.gold]\nemissivity = "2 %"\nusable_from = "0.6 um"\nusable_to = "25 um"\n\n'
+        "[[surfaces]]\nname = \"DM\""
+    )
+    path = definition_copy(replace={'[[surfaces]]\nname = "DM"': gold})
+    text = path.read_text().replace(
+        'name = "DM"\ngroup = "relay"\ncoating = "paper-warm"',
+        'name = "DM"\ngroup = "relay"\ncoating = "gold"',
+    )
+    path.write_text(text)
+    checks = {check.name: check for check in design_first_order(load_system(path)).requirements}
+    shortest = checks["shortest wavelength all warm coatings serve"]
+    assert shortest.achieved == pytest.approx(0.6) and not shortest.passed
+    assert checks["longest wavelength all warm coatings serve"].passed
+
+
+def test_as_many_warm_surfaces_as_mirao_fails(definition_copy):
+    fold = '[[surfaces]]\nname = "fold"\ngroup = "relay"\ncoating = "paper-warm"\n'
+    fold += 'temperature = "275 K"\n\n'
+    path = definition_copy(replace={"[requirements]": f"{fold}{fold}[requirements]"})
+    checks = {check.name: check for check in design_first_order(load_system(path)).requirements}
+    surfaces = checks["warm surfaces before the science instrument"]
+    assert surfaces.achieved == 7 and not surfaces.passed
 
 
 def test_what_if_128_actuators():

@@ -106,7 +106,7 @@ def test_every_section_is_there_and_the_tables_hold_the_computed_values(design_r
     wfs = {cells[1]: cells[2] for cells in document.table("wfs-table")[1:]}
     assert wfs["pixels across each pupil image"] == "156"
     requirements = document.table("requirements-table")
-    assert [cells[3] for cells in requirements[1:]] == ["pass", "pass", "pass"]
+    assert [cells[3] for cells in requirements[1:]] == ["pass"] * 6
     bands = [parse_band(text) for text in DEFAULT_BANDS]
     summary = summary_table(
         [analyse_warm_optics(load_system(n), bands) for n in ("psi-red", "mirao")]

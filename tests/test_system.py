@@ -98,6 +98,18 @@ def test_temperature_in_celsius_is_converted(definition_copy):
         ({'name = "TMT"\n': ""}, r"\[telescope\]: missing key 'name'"),
         ({'actuator_pitch = "1.5 mm"\n': ""}, r"kind = 'ellipse'.*needs 'actuator_pitch'"),
         ({"[relay]": "[relay"}, "not valid TOML"),
+        (
+            {'coating = "paper-primary"': 'emissivity = "4 %"'},
+            "usable_from/usable_to: surface 'M1' states no usable range",
+        ),
+        (
+            {'coating = "paper-primary"': 'coating = "paper-primary"\nusable_from = "1 um"'},
+            "come from its coating 'paper-primary'",
+        ),
+        (
+            {'fewer_warm_surfaces_than = "mirao"': 'fewer_warm_surfaces_than = "psi-red"'},
+            "names the system itself",
+        ),
     ],
 )
 def test_bad_definitions_are_refused_with_a_message_naming_the_file(
@@ -113,8 +125,8 @@ def test_bad_definitions_are_refused_with_a_message_naming_the_file(
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["dm.colour=red"], r"--set dm.colour: unknown key"),
-        (["nonsense=1"], "--set nonsense: unknown key"),
+        (["dm.colour=red"], r"--set: unknown key 'dm.colour'"),
+        (["nonsense=1"], "--set: unknown key 'nonsense'"),
         (["dm.actuators_across"], "expected KEY=VALUE"),
         (["dm.actuators_across=-3"], "expected a positive whole number"),
         (["telescope.diameter=30"], "expected a length with a unit"),

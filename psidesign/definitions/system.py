@@ -177,6 +177,9 @@ class Surface:
     temperature: u.Quantity = spec("temperature")
     emissivity: Emissivity | None = spec("emissivity", None)
     coating: str | None = spec("text", None)
+    #: The wavelengths the surface's coating is usable over (from its coating when it has one).
+    usable_from: u.Quantity | None = spec("length", None)
+    usable_to: u.Quantity | None = spec("length", None)
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,10 @@ class Coating:
 
     emissivity: Emissivity = spec("emissivity")
     description: str | None = spec("text", None)
+    #: The wavelengths the coating is usable over (reflectance high and emissivity low enough
+    #: for astronomy), for the requirement of a relay usable over a broad range.
+    usable_from: u.Quantity | None = spec("length", None)
+    usable_to: u.Quantity | None = spec("length", None)
 
 
 @dataclass(frozen=True)
@@ -205,6 +212,16 @@ class Requirements:
     fov_min: u.Quantity | None = spec("angle", None)
     wfs_oversampling: float | None = spec("ratio", None)
     wfs_oversampling_tolerance: float | None = spec("fraction", None)
+    #: "Use over a broad wavelength range (ideally 0.5-14 um)": every warm surface's coating
+    #: must be usable from at most ``usable_from`` to at least ``usable_to``.
+    usable_from: u.Quantity | None = spec("length", None)
+    usable_to: u.Quantity | None = spec("length", None)
+    #: "Minimum number of warm surfaces prior to PSI-Red science instrument": fewer than the
+    #: named system's (a built-in name or path).
+    fewer_warm_surfaces_than: str | None = spec("text", None)
+    #: "Dichroic-based division of light": how the design divides the light, stated as a design
+    #: note (the first-order design does not model a dichroic).
+    light_division: str | None = spec("text", None)
 
 
 @dataclass(frozen=True)
@@ -318,7 +335,18 @@ def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
 def _build_coatings(raw: Any, where: str) -> dict[str, Coating]:
     if not isinstance(raw, Mapping):
         raise DesignError(f"{where}: expected a table of [coatings.NAME] tables")
-    return {name: build_section(Coating, entry, f"{where}.{name}") for name, entry in raw.items()}
+    coatings = {
+        name: build_section(Coating, entry, f"{where}.{name}") for name, entry in raw.items()
+    }
+    for name, coating in coatings.items():
+        if (coating.usable_from is None) != (coating.usable_to is None):
+            raise DesignError(f"{where}.{name}: give both usable_from and usable_to, or neither")
+        if coating.usable_from is not None and coating.usable_from >= coating.usable_to:
+            raise DesignError(
+                f"{where}.{name}: usable_from = {coating.usable_from:g} is not below "
+                f"usable_to = {coating.usable_to:g}"
+            )
+    return coatings
 
 
 def _resolve_coating(surface: Surface, coatings: dict[str, Coating], where: str) -> Surface:
@@ -328,11 +356,19 @@ def _resolve_coating(surface: Surface, coatings: dict[str, Coating], where: str)
     if surface.coating is None:
         return surface
     if surface.coating not in coatings:
+        raise unknown_name(f"{where} ({surface.name})", "coating", surface.coating, coatings)
+    coating = coatings[surface.coating]
+    if surface.usable_from is not None or surface.usable_to is not None:
         raise DesignError(
-            f"{where} ({surface.name}) coating = {surface.coating!r}: unknown coating "
-            f"(known: {', '.join(sorted(coatings))})"
+            f"{where} ({surface.name}): usable_from and usable_to come from its coating "
+            f"{surface.coating!r}; set them there"
         )
-    return dataclasses.replace(surface, emissivity=coatings[surface.coating].emissivity)
+    return dataclasses.replace(
+        surface,
+        emissivity=coating.emissivity,
+        usable_from=coating.usable_from,
+        usable_to=coating.usable_to,
+    )
 
 
 def builtin_coatings() -> dict[str, Coating]:
@@ -354,6 +390,15 @@ def _check_consistency(system: System) -> None:
             f"{system.source}: [dm] actuators_across = {dm.actuators_across}: exceeds "
             f"actuators_manufactured = {dm.actuators_manufactured}"
         )
+    requirements = system.requirements
+    if requirements.usable_from is not None or requirements.usable_to is not None:
+        for surface in system.surfaces:
+            if surface.usable_from is None or surface.usable_to is None:
+                raise DesignError(
+                    f"{system.source}: [requirements] usable_from/usable_to: surface "
+                    f"{surface.name!r} states no usable range (give its coating usable_from "
+                    "and usable_to)"
+                )
     if system.relay is not None and system.relay.kind == "ellipse":
         if system.relay.magnification is None:
             raise DesignError(f"{system.source}: [relay] kind = 'ellipse' needs 'magnification'")

@@ -7,7 +7,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from psidesign.definitions.system import System
+from psidesign.definitions.system import System, load_system
+from psidesign.errors import DesignError
 from psidesign.first_order.optics import plate_scale
 from psidesign.first_order.relay import (
     DMDesign,
@@ -37,8 +38,21 @@ def design_first_order(system: System) -> FirstOrderDesign:
     dm = design_dm(system)
     relay = design_ellipse(system, dm)
     wfs = design_wfs(system, relay)
-    checks = check_requirements(system.requirements, dm, relay, wfs)
+    checks = check_requirements(system, dm, relay, wfs, _compared_system(system))
     return FirstOrderDesign(system, dm, relay, wfs, checks)
+
+
+def _compared_system(system: System) -> System | None:
+    """The system whose warm surfaces the definition must have fewer of, if it names one."""
+    name = system.requirements.fewer_warm_surfaces_than
+    if name is None:
+        return None
+    if name == system.name:
+        raise DesignError(
+            f"{system.source}: [requirements] fewer_warm_surfaces_than = {name!r} names the "
+            "system itself"
+        )
+    return load_system(name)
 
 
 class _Part:
@@ -248,6 +262,16 @@ def _relay_rows(design: FirstOrderDesign) -> list[Row]:
             r and r.unvignetted_fov,
             "arcsec",
             missing="needs [relay] optic_diameter",
+        ),
+        Row(
+            "relay",
+            "division of light",
+            "light_division",
+            system.requirements.light_division,
+            "",
+            "design note: the paper's sixth requirement, stated, not computed"
+            if system.requirements.light_division
+            else "no [requirements] light_division",
         ),
     ]
     return rows

@@ -1,8 +1,12 @@
 """Requirement checks of the first-order design against the definition's ``[requirements]``.
 
-The PSI-Red requirements are those listed at the start of paper section 2: 0.25 m projected actuator
-spacing, a field of view of at least 10 arcsec for the science instruments and the WFS, and WFS
-sampling about 30% oversampled compared to the actuators.
+The PSI-Red requirements are those listed at the start of paper section 2. Five can be computed:
+use over a broad wavelength range (ideally 0.5-14 um: every warm surface's coating usable over
+it, as two checks), the minimum number of warm surfaces before the science instrument (fewer
+than MIRAO's), a field of view of at least 10 arcsec for the science instruments and the WFS,
+0.25 m projected actuator spacing, and WFS sampling about 30% oversampled compared to the
+actuators. The sixth, dichroic-based division of light, is a design note
+(``light_division``).
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from dataclasses import dataclass
 
 import astropy.units as u
 
-from psidesign.definitions.system import Requirements
+from psidesign.definitions.system import System
 from psidesign.first_order.relay import DMDesign, RelayDesign
 from psidesign.first_order.wfs import WFSDesign
 
@@ -55,17 +59,51 @@ def _bound(name: str, achieved: u.Quantity, limit: u.Quantity, *, upper: bool):
 
 
 def check_requirements(
-    requirements: Requirements,
+    system: System,
     dm: DMDesign | None,
     relay: RelayDesign | None,
     wfs: WFSDesign | None,
+    compared: System | None = None,
 ) -> list[RequirementCheck]:
     """Check every requirement the definition states against the first-order design.
 
-    A requirement on a part the definition lacks (a field of view without a relay, a sampling
-    without a WFS) is skipped rather than guessed.
+    ``compared`` is the system named by ``fewer_warm_surfaces_than``. A requirement on a part the
+    definition lacks (a field of view without a relay, a sampling without a WFS, a wavelength
+    range without surfaces) is skipped rather than guessed.
     """
+    requirements = system.requirements
     checks = []
+    if requirements.usable_from is not None and system.surfaces:
+        # The range all coatings share (each surface states one: checked when loading).
+        checks.append(
+            _bound(
+                "shortest wavelength all warm coatings serve",
+                max(s.usable_from for s in system.surfaces),
+                requirements.usable_from.to(u.um),
+                upper=True,
+            )
+        )
+    if requirements.usable_to is not None and system.surfaces:
+        checks.append(
+            _bound(
+                "longest wavelength all warm coatings serve",
+                min(s.usable_to for s in system.surfaces),
+                requirements.usable_to.to(u.um),
+                upper=False,
+            )
+        )
+    if compared is not None:
+        limit = len(compared.surfaces)
+        count = len(system.surfaces)
+        checks.append(
+            RequirementCheck(
+                "warm surfaces before the science instrument",
+                f"< {limit} ({compared.name}'s)",
+                count,
+                "surfaces",
+                count < limit,
+            )
+        )
     if requirements.projected_actuator_pitch_max is not None and dm is not None:
         checks.append(
             _bound(
