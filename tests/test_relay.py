@@ -87,7 +87,7 @@ def test_a_gold_mirror_fails_the_broad_wavelength_requirement(definition_copy):
     serves 0.5 um, whatever the other coatings."""
     gold = (
         '[coatings.gold]\nemissivity = "2 %"\nusable_from = "0.6 um"\nusable_to = "25 um"\n\n'
-        "[[surfaces]]\nname = \"DM\""
+        '[[surfaces]]\nname = "DM"'
     )
     path = definition_copy(replace={'[[surfaces]]\nname = "DM"': gold})
     text = path.read_text().replace(
