@@ -2,11 +2,14 @@
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import scipy.sparse
+import scipy.sparse.linalg
 
-from psidesign.budget import turbulence
+from psidesign.budget import static_aberrations, turbulence
 from psidesign.budget.error_budget import compute_budget
 from psidesign.definitions.documents import split_overrides
 from psidesign.definitions.scenario import scenario_for
@@ -67,9 +70,7 @@ def test_photon_noise_by_hand(psi_red):
     assert _terms(psi_red)["WFS photon noise"] == pytest.approx(expected, rel=0.03)
 
 
-def test_segment_piston_and_static_terms():
-    budget = _budget("keck2")
-    assert _terms(budget)["segment piston (static)"] == pytest.approx(240.0)
+def test_static_terms_add_in_quadrature():
     extra = _budget("psi-red", ["budget.static={ncpa = '30 nm', calibration = '10 nm'}"])
     terms = _terms(extra)
     assert (terms["ncpa"], terms["calibration"]) == (30.0, 10.0)
@@ -197,3 +198,87 @@ def test_bad_input(run_cli, args, message):
 def test_unstable_loop_in_the_library():
     with pytest.raises(DesignError, match="unstable"):
         _budget("psi-red", ["loop.delay_frames=3", "loop.gain=0.9"])
+
+
+def test_band_fraction_of_sinc_squared_is_the_closed_form():
+    # Integral of sinc^2 over (-u, u) = (2 / pi) (Si(2 pi u) - sin^2(pi u) / (pi u)).
+    from scipy.special import sici
+
+    for u in (0.3, 1.6, 2.4, 7.0):
+        closed = (
+            2 / math.pi * (sici(2 * math.pi * u)[0] - math.sin(math.pi * u) ** 2 / (math.pi * u))
+        )
+        assert static_aberrations.sinc2_band_fraction(u) == pytest.approx(closed, rel=1e-6)
+
+
+def _least_squares_residual_nm(engine_parts, wavefront):
+    """RMS [nm] of a wavefront [m] over the pupil after its least-squares fit by the DM."""
+    aperture, influence = engine_parts
+    inside = np.asarray(aperture) > 0.5
+    matrix = scipy.sparse.csc_matrix(influence)[inside]
+    target = np.asarray(wavefront)[inside]
+    normal = (matrix.T @ matrix).tocsc()
+    fit = matrix @ scipy.sparse.linalg.spsolve(normal, matrix.T @ target)
+    return float(np.std(target - fit) * 1e9)
+
+
+def _keck_dm(actuators, pupil_px):
+    from psisim.optics import pupils
+    from psisim.optics.deformable_mirror import make_deformable_mirror
+
+    config = SimpleNamespace(
+        aperture="keck", diameter=10.95, actuators_across=actuators, optics_px=pupil_px
+    )
+    grid = pupils.make_pupil_grid(config)
+    aperture = pupils.telescope_aperture(config, grid)
+    dm = make_deformable_mirror(config, grid, aperture)
+    return config, grid, aperture, dm.influence_functions.transformation_matrix
+
+
+def test_keck_segment_piston_term_is_what_the_dm_fit_leaves():
+    """Issue 17: the budget counted all 240 nm of Keck II's pistons as uncorrected. The term is
+    now the part of their spectrum outside the DM's band: 85 nm. Psisim's own pistons projected on
+    its 21 x 21 Gaussian influence functions over the segmented pupil (160 px, 0.07 m pixels, five
+    draws) leave 69 nm; the band-limited model is the upper of the two (a Gaussian mirror bends
+    across a segment edge a little faster than its band), within 25%."""
+    from psisim.disturbances.aberrations import segment_pistons
+    from psisim.optics import pupils
+
+    term = _terms(_budget("keck2"))["segment piston (static)"]
+    assert 80 < term < 100  # far below the 240 nm the pistons put in
+    config, grid, aperture, influence = _keck_dm(21, 160)
+    segments = pupils.segment_matrix(config, grid)
+    visible = np.asarray(segments.sum(axis=0)).ravel() > 0  # 36 of HCIPy's 37
+    residuals = [
+        _least_squares_residual_nm(
+            (aperture, influence),
+            2 * (segments @ segment_pistons(37, 120e-9, np.random.default_rng(seed), visible)),
+        )
+        for seed in range(5)
+    ]
+    assert 0.75 * term < np.mean(residuals) < term
+
+
+@pytest.mark.parametrize("exponent", [-2, -3])
+def test_power_law_screen_term_is_what_the_dm_fit_leaves(exponent):
+    """A 3000 nm peak-to-valley power-law screen on a small Keck II (12 actuators, 24 px): the
+    budget's term against the least-squares fit of psisim's own screens by psisim's DM over the
+    segmented pupil, mean of eight draws, within 20%."""
+    from psisim.disturbances.aberrations import power_law_screen
+
+    aberration = [
+        "dm.actuators_across=12",
+        "wfs.pupil_px=24",
+        "scenario.aberrations.phase_peak_to_valley=3000 nm",
+        f"scenario.aberrations.phase_psd_exponent={exponent}",
+    ]
+    term = _terms(_budget("keck2", aberration))["power-law phase screen (static)"]
+    _, _, aperture, influence = _keck_dm(12, 24)
+    inside = np.asarray(aperture) > 0.5
+    rng = np.random.default_rng(3)
+    residuals = []
+    for _ in range(8):
+        screen = power_law_screen((24, 24), exponent, rng).ravel()
+        screen = (screen - screen[inside].mean()) * 3000e-9 / np.ptp(screen[inside])
+        residuals.append(_least_squares_residual_nm((aperture, influence), screen))
+    assert np.mean(residuals) == pytest.approx(term, rel=0.2)

@@ -71,6 +71,12 @@ def test_segment_pistons_have_exactly_the_requested_rms():
     pistons = segment_pistons(36, 120e-9, np.random.default_rng(1))
     assert abs(pistons.mean()) < 1e-20
     assert np.sqrt(np.mean(pistons**2)) == pytest.approx(120e-9, rel=1e-12)
+    # HCIPy's Keck pupil has 37 segments, the central one hidden behind the secondary: the RMS
+    # is that of the 36 the light meets.
+    visible = np.arange(37) > 0
+    pistons = segment_pistons(37, 120e-9, np.random.default_rng(1), visible)
+    assert pistons[0] == 0 and abs(pistons.mean()) < 1e-20
+    assert np.sqrt(np.mean(pistons[1:] ** 2)) == pytest.approx(120e-9, rel=1e-12)
 
 
 def test_power_law_screen_slope_and_peak_to_valley():

@@ -15,8 +15,11 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   noise per sub-aperture is sigma_g = (2 pi / lambda) (pi alpha / 2) / sqrt(N_sub)
   = pi^2 m / (D sqrt(N_sub)) for alpha = m lambda / D. This is the slope-regime (conservative)
   sensitivity; above the modulation radius a pyramid is more sensitive.
-- **segment piston**: static primary-mirror segment pistons given as a surface RMS on the primary;
-  the wavefront error is twice that (the paper's Keck tuning is 120 nm on the primary).
+- **segment piston** and **power-law phase screen**: static errors, what remains after the DM's
+  best fit (`psidesign.budget.static_aberrations`: the part of their spectrum outside the DM's
+  band, since an integrator removes a static error inside it). Segment pistons are given as a
+  surface RMS on the primary, the wavefront error is twice that (the paper's Keck tuning is 120 nm
+  on the primary); of Keck II's 240 nm the DM leaves 77 nm.
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
   as in the paper.
 
@@ -36,7 +39,7 @@ from dataclasses import dataclass
 import astropy.units as u
 import numpy as np
 
-from psidesign.budget import control_loop, residual_psd, turbulence
+from psidesign.budget import control_loop, residual_psd, static_aberrations, turbulence
 from psidesign.definitions.scenario import Scenario
 from psidesign.definitions.system import System
 from psidesign.errors import DesignError
@@ -196,12 +199,43 @@ def compute_budget(
             f"N_sub = {photons_per_subaperture:.4g} photons per sub-aperture and frame "
             f"({wfs.band} = {magnitude:g}, throughput {wfs.throughput:g})",
         ),
+    ]
+    segment_area = area / telescope.segments if telescope.segments else 0.0
+    if piston_nm > 0 and segment_area == 0:
+        raise DesignError(
+            f"{system.source}: segment pistons of {piston_nm / 2:g} nm need [telescope] segments"
+        )
+    piston = residual_psd.piston_psd(grid, model)
+    piston_aliased = grid.integrate(np.where(residual_psd.controlled(grid, model), piston, 0.0))
+    piston_fit = static_aberrations.segment_piston_residual(piston_nm, segment_area, pitch)
+    terms.append(
         Term(
             "segment piston (static)",
-            piston_nm,
-            f"2 x {piston_nm / 2:g} nm RMS segment piston on the primary (surface), uncorrected",
-        ),
-    ]
+            math.sqrt(piston_fit**2 + piston_aliased),
+            f"{piston_nm:g} nm = 2 x {piston_nm / 2:g} nm RMS on the primary, after the DM's "
+            f"best fit: {piston_fit:.1f} nm outside the DM's band (segments as squares of "
+            f"{segment_area:.3g} m^2, d = {pitch:.3f} m) and {math.sqrt(piston_aliased):.1f} nm "
+            "the WFS aliases into it"
+            if piston_nm > 0
+            else "none in this scenario",
+        )
+    )
+    aberrations = scenario.aberrations
+    peak_to_valley = aberrations.phase_peak_to_valley.to_value(u.nm)
+    if peak_to_valley > 0:
+        pupil_px = wfs.pupil_px * system.simulation.optics_oversampling
+        rms, left = static_aberrations.power_law_residual(
+            peak_to_valley, aberrations.phase_psd_exponent, pupil_px, dm.actuators_across
+        )
+        terms.append(
+            Term(
+                "power-law phase screen (static)",
+                left,
+                f"{peak_to_valley:g} nm peak-to-valley, PSD ~ f^{aberrations.phase_psd_exponent:g}"
+                f" ({rms:.1f} nm RMS) after the DM's best fit: the part outside the DM's band, "
+                f"mean of {static_aberrations.SCREEN_DRAWS} draws on {pupil_px} px",
+            )
+        )
     for name, value in (budget.static or {}).items():
         terms.append(Term(name, value.to_value(u.nm), "static term given in the definition"))
     terms.append(
@@ -225,7 +259,7 @@ def compute_budget(
         + residual_psd.servo_psd(grid, model)
         + aliasing
         + noise
-        + residual_psd.piston_psd(grid, model)
+        + piston
     )
     separations = np.arange(1.0, math.floor(0.75 * dm.actuators_across) + 1)
     science_nm = system.science.wavelength.to_value(u.nm)

@@ -13,7 +13,9 @@ here for one layer (the spectra of several are the c_i-weighted sums):
 - the photon noise of slope measurements with variance sigma_g^2 (rad/m)^2 per sub-aperture,
   reconstructed by least squares, sigma_g^2 d_s^2 / (4 pi^2 |f|^2) times the loop's noise gain;
 - random static segment pistons of RMS sigma on segments of area A_s (equal-area squares),
-  sigma^2 A_s sinc^2(a fx) sinc^2(a fy), a = sqrt(A_s) (uncorrected).
+  sigma^2 A_s sinc^2(a fx) sinc^2(a fy), a = sqrt(A_s): outside the controlled band as it is,
+  inside it only what the slope sensor aliases from beyond its sampling (the integrator removes a
+  static error it measures).
 
 All spectra are returned in nm^2 m^2 of wavefront on a regular grid of spatial frequencies, so
 they can be summed, integrated (sum x step^2) or turned into a coronagraphic halo.
@@ -136,13 +138,16 @@ def servo_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     return np.where(inside, _turbulence_nm2(grid.fx, grid.fy, model) * left, 0.0)
 
 
-def aliasing_psd(grid: FrequencyGrid, model: AOModel, orders: int = 3) -> np.ndarray:
-    """Spectrum beyond the WFS sampling aliased into the band by a slope sensor, in closed loop."""
+def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndarray:
+    """A spectrum (a function of fx, fy [nm^2 m^2]) beyond the WFS sampling, aliased into the band
+    by a slope sensor: sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_s f_kx) sinc^2(d_s f_ky)
+    spectrum(f_k) temporal(f_k), with f_k = f + k / d_s and the loop's transfer ``temporal``."""
     inside = controlled(grid, model)
     fx, fy = grid.fx[inside], grid.fy[inside]
     f2 = fx**2 + fy**2
     total = np.zeros_like(fx)
     spacing = 1 / model.wfs_pitch
+    orders = _ALIASING_ORDERS
     for m in range(-orders, orders + 1):
         for n in range(-orders, orders + 1):
             if m == 0 and n == 0:
@@ -152,11 +157,23 @@ def aliasing_psd(grid: FrequencyGrid, model: AOModel, orders: int = 3) -> np.nda
                 (fx * kx + fy * ky) ** 2, f2**2, where=f2 > 0, out=np.zeros_like(f2)
             )
             averaging = np.sinc(model.wfs_pitch * kx) ** 2 * np.sinc(model.wfs_pitch * ky) ** 2
-            temporal = _layer_average(control_loop.noise_transfer, kx, ky, model)
-            total += projection * averaging * _turbulence_nm2(kx, ky, model) * temporal
+            total += projection * averaging * spectrum(kx, ky) * temporal(kx, ky)
     result = np.zeros_like(grid.fx)
     result[inside] = total
     return result
+
+
+_ALIASING_ORDERS = 3
+
+
+def aliasing_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
+    """Spectrum beyond the WFS sampling aliased into the band by a slope sensor, in closed loop."""
+    return _aliased(
+        grid,
+        model,
+        lambda kx, ky: _turbulence_nm2(kx, ky, model),
+        lambda kx, ky: _layer_average(control_loop.noise_transfer, kx, ky, model),
+    )
 
 
 def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
@@ -173,13 +190,24 @@ def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     return phase * gain * (model.wfs_wavelength * 1e9 / (2 * np.pi)) ** 2
 
 
+def _piston_spectrum(fx, fy, model: AOModel) -> np.ndarray:
+    side = np.sqrt(model.segment_area)
+    shape = np.sinc(side * fx) ** 2 * np.sinc(side * fy) ** 2
+    return model.segment_piston**2 * model.segment_area * shape
+
+
 def piston_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """Random static segment pistons, as equal-area square segments (not corrected)."""
+    """Random static segment pistons, as equal-area square segments: outside the controlled band
+    their spectrum itself; inside it, where the integrator removes what the WFS measures, the
+    part beyond the WFS sampling that the sensor aliases into the band (a static error: the
+    loop's transfer at zero frequency is 1)."""
     if model.segment_piston == 0 or model.segment_area == 0:
         return np.zeros_like(grid.fx)
-    side = np.sqrt(model.segment_area)
-    shape = np.sinc(side * grid.fx) ** 2 * np.sinc(side * grid.fy) ** 2
-    return model.segment_piston**2 * model.segment_area * shape
+    outside = np.where(controlled(grid, model), 0.0, _piston_spectrum(grid.fx, grid.fy, model))
+    aliased = _aliased(
+        grid, model, lambda kx, ky: _piston_spectrum(kx, ky, model), lambda kx, ky: 1.0
+    )
+    return outside + aliased
 
 
 def azimuthal_mean(grid: FrequencyGrid, spectrum: np.ndarray, radii: np.ndarray) -> np.ndarray:

@@ -4,8 +4,9 @@
   RMS over the segments, as a surface on the primary (the wavefront is twice it), static or
   redrawn at a given interval (paper section 3.1: "random piston offsets from a normal
   distribution in order to ensure a particular RMS WFE").
-- Phase screen: white noise filtered to a power spectrum ~ f^exponent on a grid twice the pupil,
-  scaled to the requested peak-to-valley over the aperture, static or redrawn.
+- Phase screen: `psidesign.budget.static_aberrations.power_law_screen` (the one the budget's
+  term is computed from), scaled to the requested peak-to-valley over the aperture, static or
+  redrawn.
 
 Every draw comes from the generator passed in; the same seed gives the same errors.
 """
@@ -14,26 +15,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from psidesign.budget.static_aberrations import power_law_screen
 
-def segment_pistons(count: int, rms: float, rng: np.random.Generator) -> np.ndarray:
-    """Piston of each segment [m of surface], zero mean and exactly ``rms`` RMS."""
-    pistons = rng.normal(size=count)
-    pistons -= pistons.mean()
-    spread = np.sqrt(np.mean(pistons**2))
+
+def segment_pistons(
+    count: int, rms: float, rng: np.random.Generator, visible: np.ndarray | None = None
+) -> np.ndarray:
+    """Piston of each segment [m of surface], zero mean and exactly ``rms`` RMS over the
+    ``visible`` segments (all by default); a hidden one (Keck's central segment, behind the
+    secondary) gets none."""
+    visible = np.ones(count, bool) if visible is None else np.asarray(visible, bool)
+    pistons = np.where(visible, rng.normal(size=count), 0.0)
+    pistons[visible] -= pistons[visible].mean()
+    spread = np.sqrt(np.mean(pistons[visible] ** 2))
     return pistons * (rms / spread) if spread > 0 else pistons
-
-
-def power_law_screen(shape: tuple[int, int], exponent: float, rng: np.random.Generator):
-    """A random screen (unit-free) whose power spectrum is ~ f^exponent, on a 2x padded grid."""
-    ny, nx = 2 * shape[0], 2 * shape[1]
-    fy = np.fft.fftfreq(ny)[:, None]
-    fx = np.fft.fftfreq(nx)[None, :]
-    frequency = np.hypot(fx, fy)
-    amplitude = np.zeros_like(frequency)
-    amplitude[frequency > 0] = frequency[frequency > 0] ** (exponent / 2)
-    noise = rng.normal(size=(ny, nx)) + 1j * rng.normal(size=(ny, nx))
-    screen = np.fft.ifft2(noise * amplitude).real
-    return screen[: shape[0], : shape[1]]
 
 
 class Aberrations:
@@ -44,6 +39,7 @@ class Aberrations:
         self._shape = grid.shape
         self._inside = np.asarray(aperture) > 0.5
         self._segments = segments
+        self._visible = None if segments is None else np.asarray(segments.sum(axis=0)).ravel() > 0
         self.rng = rng
         self._pistons_drawn_at = self._screen_drawn_at = None
         self.piston_wavefront = np.zeros(grid.size)
@@ -59,7 +55,9 @@ class Aberrations:
         if config.segment_piston_rms > 0 and self._due(
             self._pistons_drawn_at, config.segment_piston_refresh, time
         ):
-            pistons = segment_pistons(self._segments.shape[1], config.segment_piston_rms, self.rng)
+            pistons = segment_pistons(
+                self._segments.shape[1], config.segment_piston_rms, self.rng, self._visible
+            )
             self.piston_wavefront = 2 * (self._segments @ pistons)
             self._pistons_drawn_at = time
         if config.phase_peak_to_valley > 0 and self._due(
