@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 from psidesign import __version__
 from psidesign.errors import DesignError
-from psidesign.tables import FORMATS, TABLE_FORMATS, render, render_tables
+from psidesign.tables import FORMATS, TABLE_FORMATS, counted, render, render_tables
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -181,7 +181,7 @@ def _report(args: argparse.Namespace) -> str:
         raw, source, args.runs, shlex.join(args.command_line), scenario_overrides
     )
     path = write_report(args.out, document)
-    return f"{path}: design report of {raw['name']} ({len(args.runs)} run(s))"
+    return f"{path}: design report of {raw['name']} ({counted(len(args.runs), 'run')})"
 
 
 def _finite_number(text: str) -> float:

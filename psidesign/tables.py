@@ -61,6 +61,11 @@ class Row:
         return value
 
 
+def counted(count: int, noun: str) -> str:
+    """``1 run``, ``3 runs``: a count with its noun in the right number."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
 def _display(value: Any) -> str:
     if value is None:
         return "-"

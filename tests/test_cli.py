@@ -183,5 +183,5 @@ def test_report_budget_takes_scenario_keys(run_cli, tmp_path):
         "--set", "scenario.atmosphere.seeing=1.2 arcsec",
     )  # fmt: skip
     total = json.loads(budget.stdout)["total_wfe_nm"]
-    assert f">{total:.1f}<" in (tmp_path / "b.html").read_text()
+    assert f">{total:.4g}<" in (tmp_path / "b.html").read_text()
     assert (tmp_path / "a.html").read_text() != (tmp_path / "b.html").read_text()

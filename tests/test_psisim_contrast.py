@@ -185,9 +185,15 @@ def test_figures_show_the_runs_data(run_dir, tmp_path, monkeypatch):
     panels = [axis for axis in drawn["snapshot.png"] if axis.images]
     with fits.open(run_dir / "snapshot.fits") as hdus:
         coronagraph, slopes = hdus[0].data, hdus["SLOPES"].data
+        off_axis_peak = hdus[0].header["OFFPEAK"]
     assert len(panels) == 4
-    shown = np.clip(coronagraph.astype(float), 1e-7, None)  # the log scale's floor
+    # In units of an off-axis source's peak, clipped at the log scale's floor.
+    shown = np.clip(coronagraph.astype(float) / off_axis_peak, 1e-7, None)
     assert np.array_equal(panels[0].images[0].get_array(), shown)
+    assert 0.3 < off_axis_peak < 1  # the Lyot stop passes part of the pupil
+    colourbars = [axis.get_ylabel() for axis in drawn["snapshot.png"] if not axis.images]
+    assert "intensity / off-axis source's peak" in colourbars
+    assert "s_x [normalised intensity difference]" in colourbars
     for panel, plane in zip(panels[1:3], slopes, strict=True):
         shown = np.ma.filled(panel.images[0].get_array().astype(float), np.nan)
         assert np.array_equal(shown, plane, equal_nan=True) and np.isfinite(plane).any()

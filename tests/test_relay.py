@@ -145,3 +145,12 @@ def test_keck_has_no_ellipse_and_no_dm_size():
     assert dm.projected_actuator_pitch.to_value(u.m) == pytest.approx(10.95 / 21)
     assert design_ellipse(system, dm) is None
     assert math.isinf(system.telescope.exit_pupil_distance.value)
+
+
+def test_a_surface_of_unknown_range_fails_the_wavelength_requirement(definition_copy):
+    path = definition_copy(replace={'coating = "paper-primary"': 'emissivity = "4 %"'})
+    checks = {check.name: check for check in design_first_order(load_system(path)).requirements}
+    shortest = checks["shortest wavelength all warm coatings serve"]
+    assert not shortest.passed and shortest.achieved is None
+    assert "M1 states no usable range" in shortest.required
+    assert checks["warm surfaces before the science instrument"].passed

@@ -111,12 +111,15 @@ def test_every_section_is_there_and_the_tables_hold_the_computed_values(design_r
     summary = summary_table(
         [analyse_warm_optics(load_system(n), bands) for n in ("psi-red", "mirao")]
     )
+    # The totals, one column per system (so that the table fits a printed page).
     emissivity = document.table(caption_start="Totals: the paper's first-order sum")
-    assert [cells[3] for cells in emissivity[1:]] == [
+    assert emissivity[0] == ["quantity", "psi-red", "mirao"]
+    totals = {cells[0]: cells[1:] for cells in emissivity[1:]}
+    assert totals["emissivity, first-order sum"] == [
         format(value, summary["emissivity, first-order sum"].format)
         for value in summary["emissivity, first-order sum"]
     ]
-    assert [cells[3] for cells in emissivity[1:]] == ["0.1200", "0.1600"]  # paper section 2.4
+    assert totals["emissivity, first-order sum"] == ["0.1200", "0.1600"]  # paper section 2.4
     assert document.table("comparison-table")[0] == ["parameter", "psi-red", "mirao"]
 
 
@@ -145,7 +148,7 @@ def test_a_run_section_shows_the_run_against_its_budget(run_report, small_keck_r
     assert len(document.images) == 3 + 3  # telemetry, snapshot, contrast
     images = read_run_images(small_keck_run)
     curve = exposure_contrast(images, sum_exposures(images))
-    table = document.table(caption_start="Contrast of 1 exposure(s) of 2 s")
+    table = document.table(caption_start="Contrast of 1 exposure of 2 s")
     for cells in table[1:]:
         separation = float(cells[0])
         # The report reads the median curve as `MedianContrast.at` does, in log contrast.
@@ -188,7 +191,7 @@ def test_bad_runs_are_refused_and_nothing_is_written(tmp_path, small_keck_run, r
 def test_the_cli_writes_the_report_where_asked(tmp_path, run_cli):
     result = run_cli("psidesign", "report", "--system", "keck2", "--out", "keck.html")
     assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "keck.html: design report of keck2 (0 run(s))"
+    assert result.stdout.strip() == "keck.html: design report of keck2 (0 runs)"
     text = (tmp_path / "keck.html").read_text()
     assert _Document(text).sections[0] == "definition"
     assert "<code>psidesign report --system keck2 --out keck.html</code>" in text
@@ -300,3 +303,17 @@ def test_a_run_without_a_current_section_is_refused_with_the_command_that_makes_
     result = run_cli("psidesign", "report", "--run", str(bare), "--out", "r.html")
     assert result.returncode == 2 and "made by another version or for another run" in result.stderr
     assert not (tmp_path / "r.html").exists()
+
+
+def test_every_table_fits_a_printed_page(design_report):
+    """Issue 17: the Totals table was wider than the page. At the print size (7.5 pt, about
+    1.3 mm a character) an A4 or Letter page with 12 mm margins holds 140 characters: the
+    longest unbreakable word of each column, plus its padding, must add up to less."""
+    for table in _Document(design_report).tables:
+        widths = {}
+        for cells in table["rows"]:
+            for index, text in enumerate(cells):
+                longest = max((len(word) for word in text.split()), default=0)
+                widths[index] = max(widths.get(index, 0), longest)
+        assert sum(width + 2 for width in widths.values()) <= 140, table["caption"]
+    assert "@media print" in design_report and "@page" in design_report

@@ -99,10 +99,6 @@ def test_temperature_in_celsius_is_converted(definition_copy):
         ({'actuator_pitch = "1.5 mm"\n': ""}, r"kind = 'ellipse'.*needs 'actuator_pitch'"),
         ({"[relay]": "[relay"}, "not valid TOML"),
         (
-            {'coating = "paper-primary"': 'emissivity = "4 %"'},
-            "usable_from/usable_to: surface 'M1' states no usable range",
-        ),
-        (
             {'coating = "paper-primary"': 'coating = "paper-primary"\nusable_from = "1 um"'},
             "come from its coating 'paper-primary'",
         ),

@@ -390,15 +390,6 @@ def _check_consistency(system: System) -> None:
             f"{system.source}: [dm] actuators_across = {dm.actuators_across}: exceeds "
             f"actuators_manufactured = {dm.actuators_manufactured}"
         )
-    requirements = system.requirements
-    if requirements.usable_from is not None or requirements.usable_to is not None:
-        for surface in system.surfaces:
-            if surface.usable_from is None or surface.usable_to is None:
-                raise DesignError(
-                    f"{system.source}: [requirements] usable_from/usable_to: surface "
-                    f"{surface.name!r} states no usable range (give its coating usable_from "
-                    "and usable_to)"
-                )
     if system.relay is not None and system.relay.kind == "ellipse":
         if system.relay.magnification is None:
             raise DesignError(f"{system.source}: [relay] kind = 'ellipse' needs 'magnification'")

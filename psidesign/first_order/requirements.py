@@ -33,15 +33,15 @@ class RequirementCheck:
     name : str
     required : str
         The requirement as a readable condition, such as ``<= 0.25 m``.
-    achieved : float
-        The achieved value, in ``unit``.
+    achieved : float or None
+        The achieved value, in ``unit`` (None when it cannot be known).
     unit : str
     passed : bool
     """
 
     name: str
     required: str
-    achieved: float
+    achieved: float | None
     unit: str
     passed: bool
 
@@ -73,25 +73,29 @@ def check_requirements(
     """
     requirements = system.requirements
     checks = []
-    if requirements.usable_from is not None and system.surfaces:
-        # The range all coatings share (each surface states one: checked when loading).
-        checks.append(
-            _bound(
-                "shortest wavelength all warm coatings serve",
-                max(s.usable_from for s in system.surfaces),
-                requirements.usable_from.to(u.um),
-                upper=True,
+    unstated = [s.name for s in system.surfaces if s.usable_from is None or s.usable_to is None]
+    for limit, side, pick, upper in (
+        (requirements.usable_from, "shortest", max, True),
+        (requirements.usable_to, "longest", min, False),
+    ):
+        if limit is None or not system.surfaces:
+            continue
+        name = f"{side} wavelength all warm coatings serve"
+        if unstated:  # a surface of unknown range cannot be said to meet it
+            comparator = "<=" if upper else ">="
+            checks.append(
+                RequirementCheck(
+                    name,
+                    f"{comparator} {limit.to(u.um):g} ({unstated[0]} states no usable range)",
+                    None,
+                    "um",
+                    False,
+                )
             )
-        )
-    if requirements.usable_to is not None and system.surfaces:
-        checks.append(
-            _bound(
-                "longest wavelength all warm coatings serve",
-                min(s.usable_to for s in system.surfaces),
-                requirements.usable_to.to(u.um),
-                upper=False,
-            )
-        )
+            continue
+        bound = "usable_from" if upper else "usable_to"
+        achieved = pick(getattr(s, bound) for s in system.surfaces)
+        checks.append(_bound(name, achieved, limit.to(u.um), upper=upper))
     if compared is not None:
         limit = len(compared.surfaces)
         count = len(system.surfaces)

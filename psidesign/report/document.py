@@ -54,6 +54,28 @@ class HtmlTable:
             for row in zip(*self.columns.values(), strict=True)
         ]
 
+    def transposed(self, key: str) -> HtmlTable:
+        """One row per column and one column per value of ``key`` (a wide table of a few
+        systems, laid out to fit a printed page)."""
+        names = [name for name in self.columns if name != key]
+        heads = self.columns[key]
+        columns = {"quantity": names}
+        for index, head in enumerate(heads):
+            columns[head] = [self.columns[name][index] for name in names]
+        return HtmlTable(self.title, columns, tuple(heads))
+
+    def with_unit_in_title(self, unit: str, what: str) -> HtmlTable:
+        """Headers ``NAME (unit)`` shortened to ``NAME``, the unit said once in the title."""
+        suffix = f" ({unit})"
+        columns = {name.removesuffix(suffix): cells for name, cells in self.columns.items()}
+        numeric = tuple(name.removesuffix(suffix) for name in self.numeric)
+        return HtmlTable(f"{self.title}; {what} in {unit}", columns, numeric)
+
+    def without(self, *names: str) -> HtmlTable:
+        """The table without the named columns (ones its caption already explains)."""
+        kept = {name: cells for name, cells in self.columns.items() if name not in names}
+        return HtmlTable(self.title, kept, tuple(n for n in self.numeric if n not in names))
+
 
 def astropy_table(table) -> HtmlTable:
     """A titled astropy Table with its column formats (as the terminal shows it)."""
@@ -98,7 +120,7 @@ class RunSection:
 
 #: Where a run folder keeps its record and its report section (written by ``psisim``; the
 #: section's format is that of `psisim.products.report_section`, version `SECTION_FORMAT`).
-RUN_FILE, SECTION_FILE, SECTION_FORMAT = "run.json", "report/section.json", 1
+RUN_FILE, SECTION_FILE, SECTION_FORMAT = "run.json", "report/section.json", 2
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -236,6 +258,7 @@ def build_report(
     from psidesign.thermal.bands import DEFAULT_BANDS, parse_band
     from psidesign.thermal.comparison import comparison_table
     from psidesign.thermal.warm_optics import (
+        PER_ARCSEC2,
         analyse_warm_optics,
         ratio_table,
         summary_table,
@@ -279,9 +302,13 @@ def build_report(
         )
         bands = [parse_band(text) for text in DEFAULT_BANDS]
         analyses = [analyse_warm_optics(s, bands) for s in compared]
+        # Laid out to fit a printed page: the surfaces without their reflectivity (1 - e, as the
+        # caption says), the totals with one column per system.
         emissivity = [
-            astropy_table(surface_table(analyses)),
-            astropy_table(summary_table(analyses)),
+            astropy_table(surface_table(analyses))
+            .without("reflectivity")
+            .with_unit_in_title(PER_ARCSEC2, f"{', '.join(b.name for b in bands)}: backgrounds"),
+            astropy_table(summary_table(analyses)).transposed("system"),
         ]
         if len(analyses) == 2:
             emissivity.append(astropy_table(ratio_table(time_ratios(*analyses))))

@@ -131,8 +131,8 @@ def time_ratios(a: WarmOptics, b: WarmOptics) -> TimeRatios:
 
 
 # Background columns are named after the band and their unit.
-_PER_ARCSEC2 = "ph/s/arcsec2"
-_PER_ELEMENT = "ph/s/(lambda/D)^2"
+PER_ARCSEC2 = "ph/s/arcsec2"
+PER_ELEMENT = "ph/s/(lambda/D)^2"
 
 
 def surface_table(analyses: Sequence[WarmOptics]) -> Table:
@@ -154,7 +154,7 @@ def surface_table(analyses: Sequence[WarmOptics]) -> Table:
                 "emissivity seen": emissivity * after,
             }
             for name, band in analysis.bands.items():
-                row[f"{name} ({_PER_ARCSEC2})"] = band.surface_photons_per_arcsec2[index]
+                row[f"{name} ({PER_ARCSEC2})"] = band.surface_photons_per_arcsec2[index]
             rows.append(row)
     table = Table(rows=rows)
     table.meta["title"] = (
@@ -179,8 +179,8 @@ def summary_table(analyses: Sequence[WarmOptics]) -> Table:
             "throughput": analysis.throughput,
         }
         for name, band in analysis.bands.items():
-            row[f"{name} ({_PER_ARCSEC2})"] = band.photons_per_arcsec2
-            row[f"{name} ({_PER_ELEMENT})"] = band.photons_per_lambda_d
+            row[f"{name} ({PER_ARCSEC2})"] = band.photons_per_arcsec2
+            row[f"{name} ({PER_ELEMENT})"] = band.photons_per_lambda_d
         rows.append(row)
     table = Table(rows=rows)
     table.meta["title"] = (

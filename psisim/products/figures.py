@@ -4,7 +4,7 @@
   instantaneous PSF of the run's last frame (Figure 5, top);
 - ``telemetry.png``: the Strehl ratio and the residual WFE against time (Figure 5, bottom);
 - ``contrast.png``: the median of the per-exposure contrast curves with their 16-84% spread
-  (Figure 6);
+  (Figure 6), and beside it, on its own axes, the error budget's analytic mean halo;
 - ``contrast_comparison.png``: several runs' median curves, divided by the first run's value at
   2 lambda/D (Figure 7: PSI-Red with and without the Keck-like segment pistons).
 """
@@ -18,11 +18,12 @@ from astropy.io import fits
 
 from psidesign.errors import DesignError
 from psidesign.report.plots import pyplot, save_png
+from psidesign.tables import counted
 from psisim.products.contrast import MedianContrast
 from psisim.products.run import read_product, read_telemetry
 
 
-def _log_image(axis, image, extent_lambda_d, title, figure, floor=1e-7):
+def _log_image(axis, image, extent_lambda_d, title, figure, unit, floor=1e-7):
     from matplotlib.colors import LogNorm
 
     shown = np.clip(np.asarray(image, float), floor, None)
@@ -33,9 +34,10 @@ def _log_image(axis, image, extent_lambda_d, title, figure, floor=1e-7):
         norm=LogNorm(vmin=floor, vmax=max(floor * 10, float(shown.max()))),
         cmap="inferno",
     )
-    axis.set_title(title, fontsize=9)
+    axis.set_title(title)
     axis.set_xlabel("x [lambda/D]")
-    figure.colorbar(artist, ax=axis, shrink=0.8)
+    axis.set_ylabel("y [lambda/D]")
+    figure.colorbar(artist, ax=axis, shrink=0.85).set_label(unit)
 
 
 def _read_snapshot(path: Path):
@@ -50,25 +52,38 @@ def _read_snapshot(path: Path):
         )
 
 
+#: Font sizes of the snapshot's panels, readable when the figure is shown a page wide.
+_SNAPSHOT_FONTS = {"font.size": 13, "axes.titlesize": 13, "axes.labelsize": 12}
+
+
 def plot_snapshot(run_folder, path, title: str = "") -> Path:
-    """The last frame of a run: coronagraphic image, x and y slopes, PSF."""
+    """The last frame of a run: coronagraphic image (in units of an off-axis source's peak, when
+    the snapshot records it), x and y slopes, PSF (units of the perfect PSF's peak)."""
     plt = pyplot()
     coronagraph, header, psf, slopes, faces = read_product(
         Path(run_folder) / "snapshot.fits", "snapshot", _read_snapshot
     )
     half = coronagraph.shape[0] / 2 * header["PIXLAMD"]
     extent = (-half, half, -half, half)
-    figure, axes = plt.subplots(1, 4, figsize=(17, 4.2), layout="constrained")
-    _log_image(axes[0], coronagraph, extent, "instantaneous coronagraphic image", figure)
-    for axis, plane, name in zip(axes[1:3], slopes, ("x", "y"), strict=True):
-        limit = float(np.nanmax(np.abs(plane))) or 1.0
-        artist = axis.imshow(plane, origin="lower", cmap="RdBu_r", vmin=-limit, vmax=limit)
-        axis.set_title(f"measured {name} slopes ({faces}-sided pyramid)", fontsize=9)
-        axis.set_xlabel("sub-aperture")
-        figure.colorbar(artist, ax=axis, shrink=0.8)
-    _log_image(axes[3], psf, extent, "instantaneous PSF (units of the perfect peak)", figure)
-    figure.suptitle(f"{title} at t = {header['TIME']:.3f} s")
-    return save_png(figure, path)
+    if "OFFPEAK" in header:
+        coronagraph = np.asarray(coronagraph, float) / header["OFFPEAK"]
+        unit = "intensity / off-axis source's peak"
+    else:  # snapshots before the off-axis peak was kept
+        unit = "intensity / perfect PSF's peak"
+    with plt.rc_context(_SNAPSHOT_FONTS):
+        figure, axes = plt.subplots(1, 4, figsize=(20, 5), layout="constrained")
+        _log_image(axes[0], coronagraph, extent, "coronagraphic image", figure, unit)
+        for axis, plane, name in zip(axes[1:3], slopes, ("x", "y"), strict=True):
+            limit = float(np.nanmax(np.abs(plane))) or 1.0
+            artist = axis.imshow(plane, origin="lower", cmap="RdBu_r", vmin=-limit, vmax=limit)
+            axis.set_title(f"{name} slopes ({faces}-sided pyramid)")
+            axis.set_xlabel("WFS pixel")
+            figure.colorbar(artist, ax=axis, shrink=0.85).set_label(
+                f"s_{name} [normalised intensity difference]"
+            )
+        _log_image(axes[3], psf, extent, "PSF", figure, "intensity / perfect PSF's peak")
+        figure.suptitle(f"{title}: the last frame, t = {header['TIME']:.3f} s")
+        return save_png(figure, path)
 
 
 def plot_telemetry(run_folder, path, title: str = "") -> Path:
@@ -86,6 +101,11 @@ def plot_telemetry(run_folder, path, title: str = "") -> Path:
     return save_png(figure, path)
 
 
+def exposures_label(curve: MedianContrast) -> str:
+    """``1 exposure of 2 s``, ``33 exposures of 18 s``."""
+    return f"{counted(curve.n_exposures, 'exposure')} of {curve.exposure_s:g} s"
+
+
 def plot_contrast(
     curves: dict[str, MedianContrast],
     path,
@@ -93,12 +113,17 @@ def plot_contrast(
     normalise_at=None,
     analytic: tuple[str, np.ndarray, np.ndarray] | None = None,
 ):
-    """Median contrast curves (with their 16-84% spread) against separation; with
-    ``normalise_at`` (lambda/D), every curve divided by the first curve's value there; with
-    ``analytic`` = (label, separation in lambda/D, contrast), that curve dashed over the same
-    separations (an error budget's analytic halo)."""
+    """Median contrast curves (with their 16-84% spread when there are several exposures)
+    against separation, each labelled with its exposures; with ``normalise_at`` (lambda/D),
+    every curve divided by the first curve's value there. ``analytic`` = (label, separation in
+    lambda/D, mean halo) is drawn on its own axes beside them: a mean intensity, not a 5-sigma
+    noise level, so not on the same scale."""
     plt = pyplot()
-    figure, axis = plt.subplots(figsize=(7.5, 5), layout="constrained")
+    panels = 2 if analytic is not None else 1
+    figure, axes = plt.subplots(
+        1, panels, figsize=(7.5 * panels, 5), layout="constrained", squeeze=False
+    )
+    axis = axes[0][0]
     first = next(iter(curves.values()))
     low, high = first.separation_lambda_d[0], first.separation_lambda_d[-1]
     if normalise_at is not None and not low <= normalise_at <= high:
@@ -109,29 +134,42 @@ def plot_contrast(
     scale = first.at(normalise_at) if normalise_at is not None else 1.0
     for label, curve in curves.items():
         x = curve.separation_lambda_d
-        (line,) = axis.semilogy(x, curve.median / scale, label=f"{label} (median)")
+        (line,) = axis.semilogy(
+            x, curve.median / scale, label=f"{label}: median of {exposures_label(curve)}"
+        )
         if curve.n_exposures > 1:
             axis.fill_between(
                 x, curve.p16 / scale, curve.p84 / scale, alpha=0.25, color=line.get_color()
             )
-    if analytic is not None:
-        label, separation, contrast = analytic
-        shown = separation <= first.separation_lambda_d[-1]
-        axis.semilogy(separation[shown], contrast[shown] / scale, "--", color="black", label=label)
     axis.set_xlabel("separation [lambda/D]")
     if normalise_at is None:
         axis.set_ylabel("5-sigma raw contrast (student-t)")
     else:
-        axis.set_ylabel(f"contrast / first curve at {normalise_at:g} lambda/D")
-    top = axis.secondary_xaxis(
-        "top",
-        functions=(
-            lambda s: s * first.separation_arcsec[0] / first.separation_lambda_d[0],
-            lambda a: a * first.separation_lambda_d[0] / first.separation_arcsec[0],
-        ),
-    )
-    top.set_xlabel("separation [arcsec]")
+        axis.set_ylabel(f"5-sigma contrast / first curve at {normalise_at:g} lambda/D")
+    _arcsec_axis(axis, first)
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
-    figure.suptitle(f"{title}: {first.n_exposures} x {first.exposure_s:g} s exposures", fontsize=10)
+    axis.set_title("simulated", fontsize=10)
+    if analytic is not None:
+        label, separation, contrast = analytic
+        shown = separation <= high
+        halo = axes[0][1]
+        halo.semilogy(separation[shown], contrast[shown], "--", color="black", label=label)
+        halo.set_xlabel("separation [lambda/D]")
+        halo.set_ylabel("mean residual halo / stellar peak")
+        halo.set_xlim(axis.get_xlim())
+        _arcsec_axis(halo, first)
+        halo.grid(True, which="both", alpha=0.3)
+        halo.legend(fontsize=8)
+        halo.set_title("error budget (analytic mean intensity)", fontsize=10)
+    figure.suptitle(title, fontsize=10)
     return save_png(figure, path)
+
+
+def _arcsec_axis(axis, curve: MedianContrast) -> None:
+    """A top axis in arcsec for a curve's lambda/D."""
+    per_lambda_d = curve.separation_arcsec[0] / curve.separation_lambda_d[0]
+    top = axis.secondary_xaxis(
+        "top", functions=(lambda s: s * per_lambda_d, lambda a: a / per_lambda_d)
+    )
+    top.set_xlabel("separation [arcsec]")

@@ -20,7 +20,8 @@ from psidesign.errors import DesignError
 from psidesign.files import write_atomically, written_together
 
 #: Where the section lives in a run folder, and its format's version.
-SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 1
+#: 2: the budget's static terms after the DM's fit, the budget's halo on its own axes.
+SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 2
 #: Separations (lambda/D) at which the run's and the budget's contrasts are tabulated.
 CONTRAST_TABLE_SEPARATIONS = (2, 3, 5, 10)
 
@@ -67,8 +68,8 @@ def _contrast_figure(images, curve, budget, path: Path, label: str):
     from psisim.products.figures import plot_contrast
 
     return (
-        "Median 5-sigma (student-t) raw contrast of the exposures, with the error budget's "
-        "analytic mean halo (an intensity, not a 5-sigma noise level)",
+        "Median 5-sigma (student-t) raw contrast of the exposures and, on its own axes, the error "
+        "budget's analytic mean halo (an intensity, not a 5-sigma noise level)",
         plot_contrast(
             {images.folder.name: curve},
             path,
@@ -84,11 +85,13 @@ def _contrast_figure(images, curve, budget, path: Path, label: str):
 
 def _contrast_table(curve, budget) -> dict:
     """The run's and the budget's contrasts at `CONTRAST_TABLE_SEPARATIONS`."""
+    from psisim.products.figures import exposures_label
+
     shown = [s for s in CONTRAST_TABLE_SEPARATIONS if s <= curve.separation_lambda_d[-1]]
     analytic = np.interp(shown, budget.separation_lambda_d, budget.contrast)
     columns = ("separation (lambda/D)", "simulated (median)", "error budget halo (analytic)")
     return _table(
-        f"Contrast of {curve.n_exposures} exposure(s) of {curve.exposure_s:g} s: simulated 5-sigma "
+        f"Contrast of {exposures_label(curve)}: simulated 5-sigma "
         "(student-t) median, and the budget's mean halo",
         dict(
             zip(

@@ -191,8 +191,13 @@ def _write_snapshot(path: Path, last: dict, config, camera, slope_maps) -> None:
     shape = camera.shape
     header = _image_header(config, camera, "instantaneous coronagraphic image")
     header["TIME"] = (last["time_s"], "time of the frame since the start [s]")
+    header["OFFPEAK"] = (
+        float(np.max(camera.unaberrated_lyot_psf)),
+        "off-axis source's peak (Lyot stop) [BUNIT]",
+    )
     slopes_header = fits.Header()
     slopes_header["OBJECT"] = ("x and y slopes (planes 0, 1)", "NaN outside the valid pupil")
+    slopes_header["BUNIT"] = ("normalised intensity difference", "flat-wavefront slopes removed")
     slopes_header["TIME"] = header["TIME"]
     slopes_header["FACES"] = (config.pyramid_faces, "pyramid faces (pupil images) measured")
     hdus = fits.HDUList(
@@ -267,12 +272,22 @@ def read_product(path, what: str, read: Callable[[Path], object]):
 
 
 def read_telemetry(folder) -> Table:
-    """A run's ``telemetry.ecsv``."""
-    return read_product(
-        Path(folder) / "telemetry.ecsv",
-        "telemetry table",
-        lambda path: Table.read(path, format="ascii.ecsv"),
+    """A run's ``telemetry.ecsv``; for a complete run, one row per step of its record, else
+    refused (a file cut short can still parse)."""
+    path = Path(folder) / "telemetry.ecsv"
+    table = read_product(
+        path, "telemetry table", lambda path: Table.read(path, format="ascii.ecsv")
     )
+    record = Run(folder).record
+    if record is not None and record.get("status") == "complete":
+        config = record.get("config", {})
+        expected = round(config.get("duration", 0) * config.get("frame_rate", 0))
+        if len(table) != expected:
+            raise DesignError(
+                f"{path}: {len(table)} rows for the {expected} steps the run made: the file is "
+                "damaged"
+            )
+    return table
 
 
 def telemetry_means(folder) -> dict:
