@@ -13,12 +13,55 @@ from psidesign.errors import DesignError
 ENGINES = ("fast", "reference")
 
 
-def _progress_bar(total: int | None, description: str, unit: str = "step", seconds_per_step=None):
+def _progress_bar(
+    total: int | None,
+    description: str,
+    unit: str = "step",
+    seconds_per_step=None,
+    estimate_after: int | None = None,
+):
     """Progress on stderr (`psisim.progress.Progress`); returns (update, close)."""
     from psisim.progress import Progress
 
-    progress = Progress(total, description, unit, seconds_per_step)
+    progress = Progress(total, description, unit, seconds_per_step, estimate_after=estimate_after)
     return progress.update, progress.close
+
+
+#: Steps timed for a run's wall-time estimate (a run: after as many of warm-up; ``--dry-run``:
+#: after one).
+ESTIMATE_STEPS = 10
+
+
+def _announce(config, engine_type, out) -> None:
+    """What a run is about to cost, before anything is built: its steps and memory."""
+    gib = engine_type.estimate_memory_bytes(config) / 1024**3
+    print(
+        f"psisim: {config.system} in {config.scenario}: {config.steps:,} steps "
+        f"({config.duration:g} s at {config.frame_rate:g} Hz) into {out}; memory about "
+        f"{gib:.1f} GiB; wall time estimated after the first {2 * ESTIMATE_STEPS} steps",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _dry_run(config, engine_type, store, out) -> int:
+    """Build the engine (calibrating it if the store lacks it), time a few steps, print what the
+    run would cost, write nothing to the run folder."""
+    from psisim.progress import duration_text, peak_memory_gib
+    from psisim.studies.bench import time_steps
+
+    update, close = _progress_bar(None, "calibration", "actuator")
+    engine = engine_type(config, store, progress=update)
+    close()
+    step_s, _ = time_steps(engine, ESTIMATE_STEPS)
+    print(
+        f"{out}: {config.steps:,} steps of {config.system} in {config.scenario} at "
+        f"{step_s:.3g} s a step (median of {ESTIMATE_STEPS}): about "
+        f"{duration_text(config.steps * step_s)} of wall time; peak memory "
+        f"{peak_memory_gib():.1f} GiB (estimate "
+        f"{engine_type.estimate_memory_bytes(config) / 1024**3:.1f} GiB); nothing written"
+    )
+    return 0
 
 
 def definition_of(args, scenario=None):
@@ -59,6 +102,10 @@ def _run(args: argparse.Namespace) -> int:
     from psisim.products.run import Run, command_line
 
     run = Run(args.out)
+    if args.dry_run and (args.resume or args.reuse or args.segments):
+        raise DesignError(
+            "--dry-run estimates a new run: it takes no --resume, --reuse, --segments"
+        )
     kept = run.record if args.reuse and not args.resume else None
     if kept is not None:
         from psisim.config import simulation_config
@@ -84,6 +131,10 @@ def _run(args: argparse.Namespace) -> int:
         system, scenario, definition = definition_of(args, args.scenario)
         config = simulation_config(system, scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
+        if args.dry_run:
+            store = CalibrationStore(args.calibration_dir or default_store_path())
+            return _dry_run(config, engine_class(args.engine), store, args.out)
+        _announce(config, engine_class(args.engine), args.out)
         segments = _segmenting(config, {}, args)
         if config.sampling_warning:
             print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
@@ -104,7 +155,11 @@ def _run(args: argparse.Namespace) -> int:
             )
     else:
         update, close = _progress_bar(
-            config.steps, f"{config.system} {config.scenario}", "step", 1 / config.frame_rate
+            config.steps,
+            f"{config.system} {config.scenario}",
+            "step",
+            1 / config.frame_rate,
+            estimate_after=ESTIMATE_STEPS,
         )
         try:
             record = run.execute(engine, progress=update)
@@ -165,7 +220,8 @@ def _bench(args: argparse.Namespace) -> int:
     from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.control.reconstructor import stream_seconds
     from psisim.engines.fast import FastEngine
-    from psisim.studies.bench import fft_floor, peak_rss_gb, time_steps
+    from psisim.progress import peak_memory_gib
+    from psisim.studies.bench import fft_floor, time_steps
 
     config = simulation_config_of(args)
     store = CalibrationStore(default_store_path())
@@ -198,7 +254,7 @@ def _bench(args: argparse.Namespace) -> int:
         )
         result["speedup"] = result["reference_step_s"] / fast_step
     result["fast_over_floor"] = fast_step / result["floor_step_s"]
-    result["peak_rss_gb"] = peak_rss_gb()
+    result["peak_rss_gb"] = peak_memory_gib()
     if args.format == "json":
         print(json.dumps(result, indent=2))
         return 0
@@ -232,7 +288,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.engines.engine import engine_class
-    from psisim.studies.bench import peak_rss_gb
+    from psisim.progress import peak_memory_gib
 
     config = simulation_config_of(args)
     engine_type = engine_class(args.engine)
@@ -253,7 +309,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         "modes": engine.actuator_count,
         "slopes": int(engine.estimator.reference_slopes.size),
         "calibration_s": time.perf_counter() - start,
-        "peak_rss_gb": peak_rss_gb(),
+        "peak_rss_gb": peak_memory_gib(),
         "store": str(store.root),
     }
     if args.format == "json":
@@ -485,6 +541,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="fast (FFT optics, complex64) or reference (stock HCIPy) (default: fast)",
     )
     run.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    run.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="time a few steps (calibrating first if the store lacks it) and print the run's "
+        "wall time and memory; write nothing to --out",
+    )
     run.add_argument(
         "--reuse",
         action="store_true",

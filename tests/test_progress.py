@@ -60,3 +60,17 @@ def test_unknown_totals_get_a_line_every_30_s():
     lines = stream.getvalue().splitlines()
     assert lines[0] == "calibration: 124 actuators, 4 actuators/s"
     assert len(lines) == 4  # at 30, 60 and 90 s, and the end
+
+
+def test_one_estimate_line_timed_after_the_warm_up():
+    """The first steps compile and plan (slow); the estimate times the steps after them."""
+    stream, clock = io.StringIO(), _Clock()
+    progress = Progress(10_000, "run", stream=stream, clock=clock, estimate_after=10)
+    progress.update(0)
+    for step in range(100):
+        clock.now += 5.0 if step < 5 else 0.2  # five slow warm-up steps, then 0.2 s a step
+        progress.update(1)
+    estimates = [line for line in stream.getvalue().splitlines() if ": estimate: " in line]
+    assert len(estimates) == 1
+    assert estimates[0].startswith("run: estimate: 0.2 s a step (timed over 10 steps after 10)")
+    assert "about 33 min left" in estimates[0]  # 9,980 steps x 0.2 s

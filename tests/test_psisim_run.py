@@ -341,3 +341,25 @@ def test_reuse_keeps_a_complete_run_of_the_same_configuration(tmp_path, store):
     assert other.returncode == 2
     assert "holds a run of another configuration" in other.stderr
     assert (out / "run.json").read_bytes() == record
+
+
+def test_a_run_says_what_it_will_cost_and_dry_run_only_says_it(tmp_path, store):
+    """Issue 17: `psisim run` states its steps and memory before it starts and its wall time
+    after its first steps; `--dry-run` times a few steps and writes nothing."""
+    out = tmp_path / "run"
+    dry = _psisim(*_run_args(out, store, "--duration", "0.5", "--dry-run"))
+    assert dry.returncode == 0, dry.stderr
+    assert not out.exists()
+    line = dry.stdout.strip()
+    assert line.startswith(f"{out}: 500 steps of keck2 in keck-validation at ")
+    step_s = float(line.split(" at ")[1].split(" s a step")[0])
+    assert 0 < step_s < 1 and "of wall time; peak memory" in line and "nothing written" in line
+    run = _psisim(*_run_args(out, store, "--duration", "0.05"))
+    assert run.returncode == 0, run.stderr
+    lines = run.stderr.splitlines()
+    assert lines[0].startswith("psisim: keck2 in keck-validation: 50 steps (0.05 s at 1000 Hz)")
+    assert "memory about" in lines[0]
+    estimates = [line for line in lines if ": estimate: " in line]
+    assert len(estimates) == 1 and "timed over 10 steps after 10" in estimates[0]
+    refused = _psisim(*_run_args(out, store, "--resume", "--dry-run"))
+    assert refused.returncode == 2 and "--dry-run estimates a new run" in refused.stderr

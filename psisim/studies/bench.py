@@ -10,7 +10,6 @@ measured in the same run on the same backend.
 
 from __future__ import annotations
 
-import resource
 import statistics
 import time
 
@@ -84,8 +83,3 @@ def fft_floor(engine, repeats: int = 20) -> float:
             backend.fft_in_place(data, axis=axis)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
-
-
-def peak_rss_gb() -> float:
-    """Peak resident memory of this process so far (Linux reports kilobytes)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
