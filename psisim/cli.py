@@ -32,13 +32,15 @@ def _progress_bar(
 ESTIMATE_STEPS = 10
 
 
-def _announce(config, engine_type, out) -> None:
-    """What a run is about to cost, before anything is built: its steps and memory."""
+def _announce(config, engine_type, out, timed: bool) -> None:
+    """What a run is about to cost, before anything is built: its steps and memory (and, when
+    its steps are timed here, when the wall time will be estimated)."""
     gib = engine_type.estimate_memory_bytes(config) / 1024**3
+    when = f"; wall time estimated after the first {2 * ESTIMATE_STEPS} steps" if timed else ""
     print(
         f"psisim: {config.system} in {config.scenario}: {config.steps:,} steps "
         f"({config.duration:g} s at {config.frame_rate:g} Hz) into {out}; memory about "
-        f"{gib:.1f} GiB; wall time estimated after the first {2 * ESTIMATE_STEPS} steps",
+        f"{gib:.1f} GiB per engine{when}",
         file=sys.stderr,
         flush=True,
     )
@@ -134,8 +136,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.dry_run:
             store = CalibrationStore(args.calibration_dir or default_store_path())
             return _dry_run(config, engine_class(args.engine), store, args.out)
-        _announce(config, engine_class(args.engine), args.out)
         segments = _segmenting(config, {}, args)
+        _announce(config, engine_class(args.engine), args.out, timed=segments is None)
         if config.sampling_warning:
             print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
         config = run.prepare(
