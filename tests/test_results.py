@@ -124,3 +124,17 @@ def test_repository_results_parse_and_their_readme_is_the_data():
     for run in runs:
         read_contrast(REPOSITORY_RESULTS / run["name"] / CONTRAST)
     assert summary_table(REPOSITORY_RESULTS) in (REPOSITORY_RESULTS / "README.md").read_text()
+
+
+def test_the_kept_psi_red_report_shows_every_kept_run():
+    """Issue 15: `results/psi-red-report.html` is the full PSI-Red report of the kept runs:
+    each kept run's configuration hash is in its provenance, and it holds a section per run."""
+    report = REPOSITORY_RESULTS / "psi-red-report.html"
+    if not report.is_file():
+        pytest.skip("no report kept yet")
+    text = report.read_text()
+    runs = kept_runs(REPOSITORY_RESULTS)
+    for run in runs:
+        record = json.loads((REPOSITORY_RESULTS / run["name"] / "run.json").read_text())
+        assert f"config {record['config_hash']}" in text, run["name"]
+    assert text.count('<section id="run-') == len(runs)

@@ -149,8 +149,8 @@ def plot_contrast(
     _arcsec_axis(axis, first)
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
-    axis.set_title("simulated", fontsize=10)
     if analytic is not None:
+        axis.set_title("simulated", fontsize=10)
         label, separation, contrast = analytic
         shown = separation <= high
         halo = axes[0][1]

@@ -257,5 +257,13 @@ and `telemetry.png` (the paper's Fig. 5), `contrast.png` (Fig. 6); `*_vs_*.png` 
 def write_readme(results) -> Path:
     """Write ``results/README.md`` from the kept runs' data (`summary_table`)."""
     path = Path(results) / "README.md"
-    path.write_text(README_INTRODUCTION + summary_table(results))
+    reports = sorted(p.name for p in Path(results).glob("*.html"))
+    kept = (
+        f"Design reports kept beside them ({', '.join(f'`{name}`' for name in reports)}) were "
+        "written by `psidesign report --run` of these runs; the command is in each report's "
+        "provenance.\n\n"
+        if reports
+        else ""
+    )
+    path.write_text(README_INTRODUCTION + kept + summary_table(results))
     return path
