@@ -120,3 +120,33 @@ def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
     assert scale > 0
     assert np.max(np.abs(double - 2 * small)) < 0.02 * 2 * scale
     assert np.max(np.abs(negative + small)) < 0.02 * scale
+
+
+def test_open_loop_tilt_of_the_turbulence_is_the_von_karman_tilt():
+    """Issue 18: with tip/tilt kept (``tip_tilt_removed = false``), the Zernike tilt of psisim's
+    turbulence over a 10.95 m circular pupil (r0 = 0.153 m, L0 = 80 m) has the variance of
+    `psidesign.budget.turbulence.tilt_variance` (Noll's filter on the von Karman spectrum; L0
+    brings it to 30% of Kolmogorov's) within three standard errors of 600 pupils (150 seeds, four
+    positions one pupil apart): measured 0.94 of it at 48 px across (0.90 at 32 px, 0.95 at 64:
+    HCIPy's screens hold slightly less tilt when coarse)."""
+    diameter, r0, outer_scale = 10.95, 0.153, 80.0
+    grid = hcipy.make_pupil_grid(48, diameter)
+    inside = np.hypot(grid.x, grid.y) <= diameter / 2
+    radius = diameter / 2
+    plane = np.stack(
+        [np.ones(inside.sum()), 2 * grid.x[inside] / radius, 2 * grid.y[inside] / radius], 1
+    )
+    config = SimpleNamespace(
+        r0=r0, outer_scale=outer_scale, layers=[(1.0, 8.8, 0.0)], tip_tilt_removed=False
+    )
+    tilts = []
+    for seed in range(150):
+        atmosphere = Atmosphere(config, grid, None, inside, [np.random.SeedSequence(seed)])
+        for position in range(4):
+            atmosphere.evolve_until(position * diameter / 8.8)
+            fit = np.linalg.lstsq(plane, atmosphere.phase(500e-9)[inside])[0]
+            tilts += [fit[1] ** 2, fit[2] ** 2]
+    ratio = np.array(tilts) / turbulence.tilt_variance(diameter, r0, outer_scale)
+    standard_error = np.std(ratio) / np.sqrt(len(ratio))
+    assert abs(np.mean(ratio) - 1) < 3 * standard_error
+    assert standard_error < 0.05

@@ -85,3 +85,50 @@ def test_stability_limits(gain, delay, stable):
     else:
         with pytest.raises(DesignError, match="unstable"):
             control_loop.check_stable(1000, gain, delay)
+
+
+def test_kolmogorov_tilt_variance_is_nolls():
+    # Noll 1976: Delta_1 - Delta_3 = 1.0299 - 0.134 = 0.896 (D/r0)^(5/3) for tip and tilt, with
+    # the spectrum's constant rounded to 0.023; with 0.022896 it is 0.448 x 0.022896 / 0.023.
+    per_axis = turbulence.tilt_variance(10.0, 0.1, math.inf) / (10.0 / 0.1) ** (5 / 3)
+    assert per_axis == pytest.approx(0.896 / 2 * 0.022896 / 0.023, rel=2e-3)
+
+
+def test_a_finite_outer_scale_lowers_the_tilt_the_most_on_the_largest_pupil():
+    keck = turbulence.tilt_variance(10.95, 0.153, 80.0) / turbulence.tilt_variance(
+        10.95, 0.153, math.inf
+    )
+    tmt = turbulence.tilt_variance(30.0, 0.153, 80.0) / turbulence.tilt_variance(
+        30.0, 0.153, math.inf
+    )
+    assert 0 < tmt < keck < 1
+
+
+def test_tilt_of_fft_screens_is_the_formula():
+    """Z-tilt of von Karman screens made by FFT (an independent route: the spectrum itself,
+    filtered white noise on an 800 m grid, far larger than L0 = 80 m) over a 10.95 m pupil."""
+    diameter, r0, outer_scale = 10.95, 0.153, 80.0
+    n, size = 1024, 800.0
+    step = size / n
+    frequency = np.fft.fftfreq(n, step)
+    radius = np.hypot(*np.meshgrid(frequency, frequency))
+    amplitude = np.sqrt(turbulence.phase_psd(radius, r0, outer_scale)) / size * n * n
+    amplitude[0, 0] = 0
+    across = int(diameter / step) + 2
+    axis = (np.arange(across) - (across - 1) / 2) * step
+    x, y = np.meshgrid(axis, axis)
+    inside = np.hypot(x, y) <= diameter / 2
+    radius_m = diameter / 2
+    plane = np.stack([np.ones(inside.sum()), 2 * x[inside] / radius_m, 2 * y[inside] / radius_m], 1)
+    rng = np.random.default_rng(1)
+    tilts = []
+    for _ in range(8):
+        noise = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
+        screen = np.fft.ifft2(noise * amplitude).real
+        for i in range(0, n - across, 4 * across):
+            for j in range(0, n - across, 4 * across):
+                fit = np.linalg.lstsq(plane, screen[i : i + across, j : j + across][inside])[0]
+                tilts += [fit[1] ** 2, fit[2] ** 2]
+    expected = turbulence.tilt_variance(diameter, r0, outer_scale)
+    assert len(tilts) == 4096  # 2048 pupils, 50 m apart: not all independent at L0 = 80 m
+    assert np.mean(tilts) == pytest.approx(expected, rel=0.1)

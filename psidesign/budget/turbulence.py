@@ -7,6 +7,11 @@
   (Kolmogorov for L0 -> infinity; the constant is
   (24/5 Gamma(6/5))^(5/6) Gamma(11/6)^2 / (2 pi^(11/3)) = 0.022896).
 - Greenwood frequency of one frozen-flow layer, f_G = 0.427 v / r0 (Greenwood 1977, JOSA 67, 390).
+- Tilt of the turbulence over a circular pupil of diameter D, per axis: the Zernike (Z-) tilt,
+  the coefficient a of the least-squares plane 2 a x / R, has the variance
+  integral of W(f) |Q(f)|^2 d^2f with |Q|^2 = 16 (J_2(pi D f) / (pi D f))^2 cos^2(theta)
+  (Noll 1976, JOSA 66, 207, eq. 8 and A5), 0.448 (D/r0)^(5/3) rad^2 for Kolmogorov turbulence
+  (Noll's Delta_1 - Delta_3 = 1.0299 - 0.134 = 0.896 for the two axes); a finite L0 lowers it.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import math
 
 import astropy.units as u
 import numpy as np
+import scipy.special
 
 REFERENCE_WAVELENGTH = 500 * u.nm
 
@@ -48,3 +54,14 @@ def phase_psd(frequency: np.ndarray, r0: float, outer_scale: float) -> np.ndarra
 def greenwood_frequency(r0: u.Quantity, wind_speed: u.Quantity) -> u.Quantity:
     """Greenwood frequency of a single frozen-flow layer, 0.427 v / r0."""
     return (0.427 * wind_speed / r0).to(u.Hz)
+
+
+def tilt_variance(diameter: float, r0: float, outer_scale: float) -> float:
+    """Variance of the Zernike tilt of the turbulence per axis [rad^2 at r0's wavelength] over a
+    circular pupil of ``diameter`` [m], for von Karman turbulence (``outer_scale`` [m], may be
+    ``inf``); see the module docstring. Integrated on a logarithmic grid of frequencies."""
+    x = np.geomspace(1e-6, 200.0, 20001)  # x = pi D f
+    frequency = x / (math.pi * diameter)
+    filter_ = 16 * (scipy.special.jv(2, x) / x) ** 2
+    integrand = phase_psd(frequency, r0, outer_scale) * filter_ * math.pi * frequency
+    return float(np.trapezoid(integrand * frequency, np.log(frequency)))
