@@ -138,8 +138,8 @@ def _run(args: argparse.Namespace) -> int:
             return _dry_run(config, engine_class(args.engine), store, args.out)
         segments = _segmenting(config, {}, args)
         _announce(config, engine_class(args.engine), args.out, timed=segments is None)
-        if config.sampling_warning:
-            print(f"psisim: warning: {config.sampling_warning}", file=sys.stderr)
+        for warning in config.warnings:
+            print(f"psisim: warning: {warning}", file=sys.stderr)
         config = run.prepare(
             config, args.engine, command_line(), resume=False, definition=definition
         )

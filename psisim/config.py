@@ -99,6 +99,26 @@ class SimulationConfig:
         return self.optics_px / self.actuators_across
 
     @property
+    def warnings(self) -> list[str]:
+        """Why this configuration is likely not to work as a prediction (empty: no reason)."""
+        return [w for w in (self.sampling_warning, self.tip_tilt_warning) if w]
+
+    @property
+    def tip_tilt_warning(self) -> str | None:
+        """Tip/tilt kept in the turbulence, with no tip/tilt loop: the DM loop removes the slopes'
+        means every frame (as in the paper, whose turbulence has none) and corrects tip/tilt only
+        through the uneven slope response at the pupil's edge. Measured on Keck II (3 s, fast
+        engine): 140-400 nm of tip/tilt left of the turbulence's 1,400-2,500 nm, 190-430 nm of
+        residual in all against ~150 nm with it removed. None when tip/tilt is removed."""
+        if self.tip_tilt_removed:
+            return None
+        return (
+            "tip/tilt is kept in the turbulence (scenario.atmosphere.tip_tilt_removed = false) and "
+            "there is no tip/tilt loop: the DM loop removes the slopes' means and corrects "
+            "tip/tilt only in part (Keck II leaves 140-400 nm of it)"
+        )
+
+    @property
     def sampling_warning(self) -> str | None:
         """Why the closed loop is likely to diverge at this sampling, or None.
 

@@ -282,3 +282,18 @@ def test_power_law_screen_term_is_what_the_dm_fit_leaves(exponent):
         screen = (screen - screen[inside].mean()) * 3000e-9 / np.ptp(screen[inside])
         residuals.append(_least_squares_residual_nm((aperture, influence), screen))
     assert np.mean(residuals) == pytest.approx(term, rel=0.2)
+
+
+def test_tip_tilt_kept_counts_the_turbulence_tilt_as_an_upper_bound():
+    """Issue 18: kept in the turbulence, tip/tilt is no longer 'inside the servo-lag term' (a 3 s
+    psisim run of Keck II leaves 140-400 nm of it): the budget counts the turbulence's own, both
+    axes of Noll's Z-tilt, and says it is an upper bound."""
+    kept = _budget("keck2", ["scenario.atmosphere.tip_tilt_removed=false"])
+    term = next(t for t in kept.terms if t.name == "tip/tilt")
+    per_axis = turbulence.tilt_variance(10.95, kept.r0_500nm_m, 80.0)
+    assert term.wfe_nm == pytest.approx(math.sqrt(2 * per_axis) * NM_PER_RAD_500, rel=1e-9)
+    assert 1300 < term.wfe_nm < 1600 and "upper bound" in term.formula
+    # On the sky per axis: the plane 2 a x / R tilts the wavefront by 4 a / D radians of phase
+    # per metre, lambda / (2 pi) of it an angle: 77 mas at 0.66 arcsec seeing and L0 = 80 m.
+    mas = math.sqrt(per_axis) * 4 / 10.95 * 500e-9 / (2 * math.pi) * 206264806.2
+    assert f"{mas:.0f} mas RMS per axis" in term.formula and 70 < mas < 85

@@ -363,3 +363,13 @@ def test_a_run_says_what_it_will_cost_and_dry_run_only_says_it(tmp_path, store):
     assert len(estimates) == 1 and "timed over 10 steps after 10" in estimates[0]
     refused = _psisim(*_run_args(out, store, "--resume", "--dry-run"))
     assert refused.returncode == 2 and "--dry-run estimates a new run" in refused.stderr
+
+
+def test_tip_tilt_kept_without_a_tip_tilt_loop_is_warned():
+    """Issue 18: the DM loop removes the slopes' means, so tip/tilt kept in the turbulence is
+    corrected only in part; such a run is warned (not refused: it is the experiment that shows
+    why a tip/tilt loop is needed)."""
+    assert _config().tip_tilt_warning is None and _config().warnings == []
+    kept = _config(["scenario.atmosphere.tip_tilt_removed=false"])
+    assert "no tip/tilt loop" in kept.tip_tilt_warning
+    assert kept.warnings == [kept.tip_tilt_warning]

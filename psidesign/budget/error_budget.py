@@ -21,7 +21,10 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   surface RMS on the primary, the wavefront error is twice that (the paper's Keck tuning is 120 nm
   on the primary); of Keck II's 240 nm the DM leaves 77 nm.
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
-  as in the paper.
+  as in the paper; kept, its upper bound, the von Karman Z-tilt of both axes
+  (`psidesign.budget.turbulence.tilt_variance`): there is no tip/tilt loop, and the DM loop,
+  which removes the slopes' means, sees tip/tilt only through the uneven response at the pupil's
+  edge (a 3 s Keck II run leaves 140-400 nm of the turbulence's 1,400-2,500 nm).
 
 The total is the quadrature sum, the Strehl ratio exp(-(2 pi sigma / lambda)^2) (extended
 Marechal approximation), and the total on the primary is half the wavefront error.
@@ -238,15 +241,25 @@ def compute_budget(
         )
     for name, value in (budget.static or {}).items():
         terms.append(Term(name, value.to_value(u.nm), "static term given in the definition"))
-    terms.append(
-        Term(
+    if atmosphere.tip_tilt_removed:
+        tip_tilt = Term(
             "tip/tilt",
             0.0,
-            "excluded: tip and tilt are removed from the turbulence, as in the paper"
-            if atmosphere.tip_tilt_removed
-            else "corrected by the DM with the other modes: inside the servo-lag term",
+            "excluded: tip and tilt are removed from the turbulence, as in the paper",
         )
-    )
+    else:
+        outer_scale = atmosphere.outer_scale.to_value(u.m)
+        per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
+        on_sky_mas = math.sqrt(per_axis) * 4 / diameter * 500e-9 / (2 * math.pi) * 206264806.2
+        tip_tilt = Term(
+            "tip/tilt",
+            _nm(2 * per_axis),
+            f"upper bound, the turbulence's tip/tilt: {on_sky_mas:.0f} mas RMS per axis on the "
+            f"sky (Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m); no tip/tilt "
+            "loop, and the DM loop, which removes the slopes' means, corrects it only in part "
+            "(not modelled here; not in the contrast curve)",
+        )
+    terms.append(tip_tilt)
     total = math.sqrt(sum(term.wfe_nm**2 for term in terms))
     wavelengths = budget.strehl_wavelengths or (wfs.wavelength, system.science.wavelength)
     strehl = {

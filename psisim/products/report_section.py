@@ -126,8 +126,7 @@ def report_section(images, folder: Path) -> dict:
             f"{loop['wfe_nm_last_tenth']:.0f} nm in the last tenth): its images and contrast "
             "are not predictions"
         )
-    if config.sampling_warning:
-        warnings.append(config.sampling_warning)
+    warnings += config.warnings
     try:
         curve = exposure_contrast(images, sum_exposures(images))
     except DesignError as error:  # a run whose planes make no default exposure
