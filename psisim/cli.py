@@ -46,6 +46,12 @@ def _announce(config, engine_type, out, timed: bool) -> None:
     )
 
 
+def _warn(config) -> None:
+    """The configuration's warnings (`psisim.config.SimulationConfig.warnings`) on stderr."""
+    for warning in config.warnings:
+        print(f"psisim: warning: {warning}", file=sys.stderr)
+
+
 def _dry_run(config, engine_type, store, out) -> int:
     """Build the engine (calibrating it if the store lacks it), time a few steps, print what the
     run would cost, write nothing to the run folder."""
@@ -134,12 +140,12 @@ def _run(args: argparse.Namespace) -> int:
         config = simulation_config(system, scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
         if args.dry_run:
+            _warn(config)
             store = CalibrationStore(args.calibration_dir or default_store_path())
             return _dry_run(config, engine_class(args.engine), store, args.out)
         segments = _segmenting(config, {}, args)
         _announce(config, engine_class(args.engine), args.out, timed=segments is None)
-        for warning in config.warnings:
-            print(f"psisim: warning: {warning}", file=sys.stderr)
+        _warn(config)
         config = run.prepare(
             config, args.engine, command_line(), resume=False, definition=definition
         )

@@ -19,7 +19,8 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   best fit (`psidesign.budget.static_aberrations`: the part of their spectrum outside the DM's
   band, since an integrator removes a static error inside it). Segment pistons are given as a
   surface RMS on the primary, the wavefront error is twice that (the paper's Keck tuning is 120 nm
-  on the primary); of Keck II's 240 nm the DM leaves 77 nm.
+  on the primary); of Keck II's 240 nm the DM leaves 90 nm (85 nm outside its band,
+  31 nm aliased into it).
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
   as in the paper; kept, its upper bound, the von Karman Z-tilt of both axes
   (`psidesign.budget.turbulence.tilt_variance`): there is no tip/tilt loop, and the DM loop,
@@ -151,6 +152,7 @@ def compute_budget(
     slope_noise = math.pi**2 * modulation / (diameter * math.sqrt(photons_per_subaperture))
     budget = system.budget
     piston_nm = 2 * scenario.aberrations.segment_piston_rms_on_primary.to_value(u.nm)
+    segment_area = area / telescope.segments if telescope.segments else 0.0
     model = residual_psd.AOModel(
         diameter=diameter,
         actuator_pitch=pitch,
@@ -164,7 +166,7 @@ def compute_budget(
         slope_noise=slope_noise,
         wfs_wavelength=wfs.wavelength.to_value(u.m),
         segment_piston=piston_nm,
-        segment_area=area / telescope.segments if telescope.segments else 0.0,
+        segment_area=segment_area,
     )
     grid = residual_psd.make_grid(model)
 
@@ -203,7 +205,6 @@ def compute_budget(
             f"({wfs.band} = {magnitude:g}, throughput {wfs.throughput:g})",
         ),
     ]
-    segment_area = area / telescope.segments if telescope.segments else 0.0
     if piston_nm > 0 and segment_area == 0:
         raise DesignError(
             f"{system.source}: segment pistons of {piston_nm / 2:g} nm need [telescope] segments"
