@@ -73,6 +73,8 @@ class SimulationConfig:
     interaction: str = "push-pull"  # how the interaction matrix is measured: or "jacobian"
     reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
+    tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
+    tip_tilt_delay_frames: int = 1
 
     @property
     def steps(self) -> int:
@@ -109,13 +111,14 @@ class SimulationConfig:
         means every frame (as in the paper, whose turbulence has none) and corrects tip/tilt only
         through the uneven slope response at the pupil's edge. Measured on Keck II (3 s, fast
         engine): 140-400 nm of tip/tilt left of the turbulence's 1,400-2,500 nm, 190-430 nm of
-        residual in all against ~150 nm with it removed. None when tip/tilt is removed."""
-        if self.tip_tilt_removed:
+        residual in all against ~150 nm with it removed. None when tip/tilt is removed or a tip/tilt
+        loop corrects it."""
+        if self.tip_tilt_removed or self.tip_tilt_gain > 0:
             return None
         return (
             "tip/tilt is kept in the turbulence (scenario.atmosphere.tip_tilt_removed = false) and "
-            "there is no tip/tilt loop: the DM loop removes the slopes' means and corrects "
-            "tip/tilt only in part (Keck II leaves 140-400 nm of it)"
+            "there is no tip/tilt loop ([tip_tilt]): the DM loop removes the slopes' means and "
+            "corrects tip/tilt only in part (Keck II leaves 140-400 nm of it)"
         )
 
     @property
@@ -184,7 +187,7 @@ class SimulationConfig:
 
 
 #: Fields added to the configuration after runs were kept, with the value every earlier run had.
-_ADDED_FIELDS = {"pyramid_faces": 4}
+_ADDED_FIELDS = {"pyramid_faces": 4, "tip_tilt_gain": 0.0, "tip_tilt_delay_frames": 1}
 
 
 def _hash(document: dict) -> str:
@@ -304,6 +307,8 @@ def simulation_config(
         interaction=simulation.interaction,
         reconstructor_precision=simulation.reconstructor_precision,
         pyramid_faces=wfs.pyramid_faces,
+        tip_tilt_gain=system.tip_tilt.gain if system.tip_tilt else 0.0,
+        tip_tilt_delay_frames=system.tip_tilt.delay_frames if system.tip_tilt else 1,
     )
 
 

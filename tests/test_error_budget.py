@@ -297,3 +297,15 @@ def test_tip_tilt_kept_counts_the_turbulence_tilt_as_an_upper_bound():
     # per metre, lambda / (2 pi) of it an angle: 77 mas at 0.66 arcsec seeing and L0 = 80 m.
     mas = math.sqrt(per_axis) * 4 / 10.95 * 500e-9 / (2 * math.pi) * 206264806.2
     assert f"{mas:.0f} mas RMS per axis" in term.formula and 70 < mas < 85
+
+
+def test_tip_tilt_kept_with_a_tip_tilt_loop_is_what_its_rejection_leaves():
+    kept = ["scenario.atmosphere.tip_tilt_removed=false", "tip_tilt.gain=0.5"]
+    term = next(t for t in _budget("keck2", kept).terms if t.name == "tip/tilt")
+    assert 1 < term.wfe_nm < 20 and "through the tip/tilt loop's rejection" in term.formula
+    faster = next(
+        t for t in _budget("keck2", [*kept[:1], "tip_tilt.gain=0.8"]).terms if t.name == "tip/tilt"
+    )
+    assert faster.wfe_nm < term.wfe_nm
+    with pytest.raises(DesignError, match=r"\[tip_tilt\]"):
+        _budget("keck2", [*kept[:1], "tip_tilt.gain=3"])  # an unstable integrator

@@ -73,3 +73,45 @@ def test_the_three_sided_pyramid_closes_the_keck_loop(keck_one_second):
 )
 def test_the_three_sided_pyramid_corrects_keck_as_well_as_the_four_sided(keck_one_second):
     assert keck_one_second[3][0] == pytest.approx(keck_one_second[4][0], abs=0.02)
+
+
+def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp_path):
+    """Issue 18: tip/tilt kept in the turbulence of a small Keck II (16 actuators, 32 px, 1 s,
+    bright star). The DM loop removes the slopes' means and leaves tip/tilt; a tip/tilt mirror on
+    its own integrator (gain 0.5, `[tip_tilt]`) reading those means takes most of it out, and
+    the residual comes back near that of turbulence without tip/tilt."""
+    small = [
+        "dm.actuators_across=16",
+        "wfs.pupil_px=32",
+        "wfs.modulation_steps=12",
+        "scenario.aberrations.segment_piston_rms_on_primary=0 nm",
+    ]
+    kept = "scenario.atmosphere.tip_tilt_removed=false"
+    store = CalibrationStore(tmp_path)  # one calibration: the tip/tilt loop does not change it
+
+    def run(overrides):
+        system_overrides, scenario_overrides = split_overrides([*small, *overrides])
+        system = load_system("keck2", system_overrides)
+        config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
+        engine = FastEngine(config, store)
+        basis, weights = engine._modes[1:], engine._weights
+        tip_tilt, wfe = [], []
+        with engine.stepping():
+            for step in range(config.steps):
+                frame = engine.step()
+                if step >= 200:  # past the loops' convergence
+                    residual = engine.atmosphere.phase(1.0) / (2 * np.pi) + sum(
+                        controller.wavefront() for controller in engine.controllers
+                    )
+                    tip_tilt.append(np.sum((basis @ (weights * residual)) ** 2))
+                    wfe.append(frame["wfe_nm"])
+        return len(engine.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe)
+
+    loops, dm_only_tip_tilt, dm_only_wfe = run([kept])
+    assert loops == 1
+    loops, with_loop_tip_tilt, with_loop_wfe = run([kept, "tip_tilt.gain=0.5"])
+    assert loops == 2
+    _, _, removed_wfe = run([])
+    assert with_loop_tip_tilt < dm_only_tip_tilt / 2.5
+    assert with_loop_wfe < 0.8 * dm_only_wfe
+    assert with_loop_wfe == pytest.approx(removed_wfe, rel=0.15)

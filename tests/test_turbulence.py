@@ -132,3 +132,20 @@ def test_tilt_of_fft_screens_is_the_formula():
     expected = turbulence.tilt_variance(diameter, r0, outer_scale)
     assert len(tilts) == 4096  # 2048 pupils, 50 m apart: not all independent at L0 = 80 m
     assert np.mean(tilts) == pytest.approx(expected, rel=0.1)
+
+
+def test_tilt_left_by_a_loop_is_between_none_and_all():
+    diameter, r0, outer_scale, layers = 10.95, 0.153, 80.0, [(0.6, 8.8, 0.0), (0.4, 0.0, 20.0)]
+    both_axes = 2 * turbulence.tilt_variance(diameter, r0, outer_scale)
+    unit = turbulence.tilt_residual_variance(
+        diameter, r0, outer_scale, layers, lambda f: np.ones_like(f)
+    )
+    assert unit == pytest.approx(both_axes, rel=1e-9)
+
+    def left(gain):
+        return turbulence.tilt_residual_variance(
+            diameter, r0, outer_scale, layers, lambda f: control_loop.rejection(f, 1000, gain, 1)
+        )
+
+    assert left(1e-5) == pytest.approx(both_axes, rel=0.1)  # a loop of ~0.002 Hz: almost all
+    assert left(0.6) < left(0.3) < left(0.1) < 0.01 * both_axes

@@ -113,6 +113,46 @@ def _nm(variance_rad2_500: float) -> float:
     return math.sqrt(variance_rad2_500) * 500.0 / (2 * math.pi)
 
 
+def _tip_tilt_term(system, atmosphere, diameter, r0, layers, frame_rate) -> Term:
+    """The turbulence's tip/tilt, kept: through the ``[tip_tilt]`` loop's rejection, or without
+    one its upper bound (the DM loop, which removes the slopes' means, corrects it only in part)."""
+    outer_scale = atmosphere.outer_scale.to_value(u.m)
+    per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
+
+    def on_sky_mas(variance_per_axis):  # the plane 2 a x / R: an angle 4 a / D lambda / (2 pi)
+        return math.sqrt(variance_per_axis) * 4 / diameter * 500e-9 / (2 * math.pi) * 206264806.2
+
+    source = f"Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m"
+    loop = system.tip_tilt
+    if loop is None:
+        return Term(
+            "tip/tilt",
+            _nm(2 * per_axis),
+            f"upper bound, the turbulence's tip/tilt: {on_sky_mas(per_axis):.0f} mas RMS per "
+            f"axis on the sky ({source}); no tip/tilt loop, and the DM loop, which removes the "
+            "slopes' means, corrects it only in part (not modelled here; not in the contrast "
+            "curve)",
+        )
+    control_loop.check_stable(
+        frame_rate, loop.gain, loop.delay_frames, f"{system.source}: [tip_tilt]"
+    )
+    left = turbulence.tilt_residual_variance(
+        diameter,
+        r0,
+        outer_scale,
+        layers,
+        lambda f: control_loop.rejection(f, frame_rate, loop.gain, loop.delay_frames),
+    )
+    return Term(
+        "tip/tilt",
+        _nm(left),
+        f"the turbulence's {on_sky_mas(per_axis):.0f} mas RMS per axis ({source}) through the "
+        f"tip/tilt loop's rejection (integrator, g = {loop.gain:g}, {loop.delay_frames} frame "
+        f"delay, {frame_rate:g} Hz, frozen flow): {on_sky_mas(left / 2):.2f} mas per axis left; "
+        "no noise, no vibrations; not in the contrast curve",
+    )
+
+
 def compute_budget(
     system: System, scenario: Scenario, magnitude: float | None = None
 ) -> ErrorBudget:
@@ -249,17 +289,7 @@ def compute_budget(
             "excluded: tip and tilt are removed from the turbulence, as in the paper",
         )
     else:
-        outer_scale = atmosphere.outer_scale.to_value(u.m)
-        per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
-        on_sky_mas = math.sqrt(per_axis) * 4 / diameter * 500e-9 / (2 * math.pi) * 206264806.2
-        tip_tilt = Term(
-            "tip/tilt",
-            _nm(2 * per_axis),
-            f"upper bound, the turbulence's tip/tilt: {on_sky_mas:.0f} mas RMS per axis on the "
-            f"sky (Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m); no tip/tilt "
-            "loop, and the DM loop, which removes the slopes' means, corrects it only in part "
-            "(not modelled here; not in the contrast curve)",
-        )
+        tip_tilt = _tip_tilt_term(system, atmosphere, diameter, r0, layers, frame_rate)
     terms.append(tip_tilt)
     total = math.sqrt(sum(term.wfe_nm**2 for term in terms))
     wavelengths = budget.strehl_wavelengths or (wfs.wavelength, system.science.wavelength)

@@ -12,6 +12,9 @@
   integral of W(f) |Q(f)|^2 d^2f with |Q|^2 = 16 (J_2(pi D f) / (pi D f))^2 cos^2(theta)
   (Noll 1976, JOSA 66, 207, eq. 8 and A5), 0.448 (D/r0)^(5/3) rad^2 for Kolmogorov turbulence
   (Noll's Delta_1 - Delta_3 = 1.0299 - 0.134 = 0.896 for the two axes); a finite L0 lowers it.
+  Under frozen flow a spatial frequency f of a layer moving at v is a temporal frequency f . v,
+  so what a tip/tilt loop leaves is the same integral of both axes (cos^2 + sin^2 = 1) weighted
+  by the loop's rejection |E(f . v)|^2, averaged over the layers by their Cn^2 fractions.
 """
 
 from __future__ import annotations
@@ -65,3 +68,22 @@ def tilt_variance(diameter: float, r0: float, outer_scale: float) -> float:
     filter_ = 16 * (scipy.special.jv(2, x) / x) ** 2
     integrand = phase_psd(frequency, r0, outer_scale) * filter_ * math.pi * frequency
     return float(np.trapezoid(integrand * frequency, np.log(frequency)))
+
+
+def tilt_residual_variance(
+    diameter: float, r0: float, outer_scale: float, layers, rejection
+) -> float:
+    """Variance [rad^2 at r0's wavelength] of both axes of the Zernike tilt left by a tip/tilt
+    loop of rejection ``rejection(temporal frequency [Hz])`` = |E|^2, for frozen-flow ``layers``
+    of (Cn^2 fraction, vx, vy [m/s]); with ``rejection`` = 1, twice `tilt_variance`."""
+    x = np.geomspace(1e-6, 200.0, 4001)[:, None]  # x = pi D f
+    frequency = x / (math.pi * diameter)
+    angle = np.linspace(0, 2 * math.pi, 256, endpoint=False)[None, :]
+    left = sum(
+        fraction * rejection(np.abs(frequency * (vx * np.cos(angle) + vy * np.sin(angle))))
+        for fraction, vx, vy in layers
+    ).mean(axis=1)
+    filter_ = 16 * (scipy.special.jv(2, x[:, 0]) / x[:, 0]) ** 2
+    f = frequency[:, 0]
+    integrand = phase_psd(f, r0, outer_scale) * filter_ * left * 2 * math.pi * f
+    return float(np.trapezoid(integrand * f, np.log(f)))

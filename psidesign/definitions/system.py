@@ -106,6 +106,17 @@ class Loop:
 
 
 @dataclass(frozen=True)
+class TipTilt:
+    """A tip/tilt mirror on its own loop, apart from the DM: an integrator on the tip/tilt the
+    sensor measures (``pyramid``: the means of the pyramid's slopes, which the DM's loop
+    removes, at the WFS frame rate)."""
+
+    gain: float = spec("ratio")
+    sensor: str = spec("text", "pyramid", choices=("pyramid",))
+    delay_frames: int = spec("frames", 1)
+
+
+@dataclass(frozen=True)
 class Simulation:
     """Numerical choices of the end-to-end simulation (not physics of the system)."""
 
@@ -242,6 +253,7 @@ _SECTIONS: dict[str, type] = {
     "references": References,
     "concept": Concept,
     "loop": Loop,
+    "tip_tilt": TipTilt,
     "science": Science,
     "budget": Budget,
     "simulation": Simulation,
@@ -269,6 +281,7 @@ class System:
     references: References = field(default_factory=References)
     concept: Concept = field(default_factory=Concept)
     loop: Loop | None = None
+    tip_tilt: TipTilt | None = None
     science: Science | None = None
     budget: Budget = field(default_factory=Budget)
     simulation: Simulation = field(default_factory=Simulation)

@@ -128,7 +128,10 @@ class Engine:
             matrix.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
             self.calibration_reused = False
         self.reconstructor = self.loop_reconstructor(matrix)
-        #: The loop's controllers, run in turn every step: the paper's integrator on the DM.
+        #: The loop's controllers, run in turn every step: the paper's integrator on the DM,
+        #: reading the slopes (their means removed), and with a ``[tip_tilt]`` loop an
+        #: integrator on the tip/tilt mirror reading the two means.
+        slopes = self.estimator.measurements
         self.controllers = [
             Integrator(
                 self.reconstructor,
@@ -136,8 +139,19 @@ class Engine:
                 config.delay_frames,
                 self.surface,
                 self.reconstructor_dtype,
+                selection=slice(0, slopes),
             )
         ]
+        if config.tip_tilt_gain > 0:
+            self.controllers.append(
+                Integrator(
+                    self.tip_tilt_reconstructor(),
+                    config.tip_tilt_gain,
+                    config.tip_tilt_delay_frames,
+                    self.tip_tilt_surface,
+                    selection=slice(slopes, slopes + 2),
+                )
+            )
         seeds = np.random.SeedSequence(config.seed).spawn(len(config.layers) + 2)
         self.atmosphere = self._make_atmosphere(seeds[:-2])
         segments = (
@@ -230,6 +244,24 @@ class Engine:
         """DM surface [m] for actuator strokes [m]."""
         return self.influence @ actuators
 
+    def tip_tilt_surface(self, commands: np.ndarray) -> np.ndarray:
+        """The tip/tilt mirror's surface [m] for its two commands: the RMS [m] over the pupil of
+        its tip and of its tilt (the aperture-weighted orthonormal modes, rescaled)."""
+        return (commands * np.sqrt(np.sum(self._weights))) @ self._modes[1:]
+
+    def tip_tilt_reconstructor(self) -> np.ndarray:
+        """The 2 x 2 inverse of the slopes' means' response to the tip/tilt mirror, by push-pull
+        of ``probe_fraction`` of the WFS wavelength RMS on each axis (noiseless frames)."""
+        probe = self.config.probe_fraction * self.config.wfs_wavelength
+        columns = []
+        for axis in range(2):
+            commands = np.zeros((2, 2))
+            commands[:, axis] = (probe, -probe)
+            frames = self.frames(np.array([2 * self.tip_tilt_surface(c) for c in commands]))
+            plus, minus = (self.estimator.slopes_and_means(f)[-2:] for f in frames)
+            columns.append((plus - minus) / (2 * probe))
+        return np.linalg.inv(np.array(columns).T)
+
     def step(self, timer=_untimed) -> dict:
         """One loop step; returns the telemetry and the science images of the frame."""
         config = self.config
@@ -243,10 +275,12 @@ class Engine:
             opd = error + sum(controller.wavefront() for controller in self.controllers)
         with timer("wfs"):
             image = self.frames(opd[None, :])[0]
-            slopes = self.estimator.slopes(image, self.noise_rng if self.photon_noise else None)
+            rng = self.noise_rng if self.photon_noise else None
+            measurements = self.estimator.slopes_and_means(image, rng)
+            slopes = measurements[: self.estimator.measurements]
         with timer("reconstruct"):
             for controller in self.controllers:
-                controller.measure(slopes)
+                controller.measure(measurements)
         with timer("psf"):
             psf = self.psf(opd)
         with timer("coronagraph"):

@@ -236,8 +236,14 @@ class PyramidEstimator:
 
     def slopes(self, image: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Slopes with the flat-wavefront reference and each axis's mean removed."""
+        return self.slopes_and_means(image, rng)[: self.measurements]
+
+    def slopes_and_means(self, image: np.ndarray, rng: np.random.Generator | None = None):
+        """What the loops read of a frame: the slopes as `slopes` gives them, then the two
+        means removed from them (x, y: the tip/tilt the pyramid sees)."""
         slopes = self.raw_slopes(image, rng) - self.reference_slopes
         half = slopes.size // 2
-        slopes[:half] -= slopes[:half].mean()
-        slopes[half:] -= slopes[half:].mean()
-        return slopes
+        means = np.array([slopes[:half].mean(), slopes[half:].mean()])
+        slopes[:half] -= means[0]
+        slopes[half:] -= means[1]
+        return np.concatenate([slopes, means])
