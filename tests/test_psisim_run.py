@@ -235,7 +235,7 @@ def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
     # loop is linear in the commands): the step runs its controllers, not one wired-in loop.
     one, two = _engine(store), _engine(store)
     main = two.controllers[0]
-    half = dict(delay_frames=two.config.delay_frames, surface=two.surface)
+    half = dict(delay_frames=two.config.delay_frames, surface=two.surface, selection=main.selection)
     two.controllers = [
         Integrator(main.reconstructor, main.gain / 2, **half),
         Integrator(main.reconstructor, main.gain / 2, **half),
@@ -259,12 +259,14 @@ def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
 
 def test_the_pyramid_faces_are_simulated_and_keyed():
     # A 3-sided run is its own configuration and calibration, never the 4-sided one's; the
-    # field's default leaves the hashes of runs made before it was added as they were.
+    # field's default (and the tip/tilt loop's, added later) leaves the hashes of runs made
+    # before they were added as they were.
     four, three = (_config([f"wfs.pyramid_faces={n}"]) for n in (4, 3))
     assert (four.pyramid_faces, three.pyramid_faces) == (4, 3)
     assert three.config_hash != four.config_hash
     assert three.calibration_key != four.calibration_key
-    before = {k: v for k, v in four.to_dict().items() if k != "pyramid_faces"}
+    added = ("pyramid_faces", "tip_tilt_gain", "tip_tilt_delay_frames")
+    before = {k: v for k, v in four.to_dict().items() if k not in added}
     assert (
         four.config_hash
         == hashlib.sha256(json.dumps(before, sort_keys=True, default=list).encode()).hexdigest()[
@@ -373,3 +375,10 @@ def test_tip_tilt_kept_without_a_tip_tilt_loop_is_warned():
     kept = _config(["scenario.atmosphere.tip_tilt_removed=false"])
     assert "no tip/tilt loop" in kept.tip_tilt_warning
     assert kept.warnings == [kept.tip_tilt_warning]
+
+
+def test_a_tip_tilt_loop_is_its_own_configuration_on_the_same_calibration():
+    plain, loop = _config(), _config(["tip_tilt.gain=0.5", "tip_tilt.delay_frames=2"])
+    assert (loop.tip_tilt_gain, loop.tip_tilt_delay_frames) == (0.5, 2)
+    assert loop.config_hash != plain.config_hash
+    assert loop.calibration_key == plain.calibration_key  # the DM's calibration is the same
