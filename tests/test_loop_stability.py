@@ -95,7 +95,7 @@ def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp
         config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
         engine = FastEngine(config, store)
         basis, weights = engine._modes[1:], engine._weights
-        tip_tilt, wfe = [], []
+        tip_tilt, wfe, on_sky = [], [], []
         with engine.stepping():
             for step in range(config.steps):
                 frame = engine.step()
@@ -105,13 +105,15 @@ def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp
                     )
                     tip_tilt.append(np.sum((basis @ (weights * residual)) ** 2))
                     wfe.append(frame["wfe_nm"])
-        return len(engine.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe)
+                    on_sky.append(frame["tip_mas"] ** 2 + frame["tilt_mas"] ** 2)
+        return len(engine.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe), on_sky
 
-    loops, dm_only_tip_tilt, dm_only_wfe = run([kept])
+    loops, dm_only_tip_tilt, dm_only_wfe, dm_only_sky = run([kept])
     assert loops == 1
-    loops, with_loop_tip_tilt, with_loop_wfe = run([kept, "tip_tilt.gain=0.5"])
+    loops, with_loop_tip_tilt, with_loop_wfe, with_loop_sky = run([kept, "tip_tilt.gain=0.5"])
     assert loops == 2
-    _, _, removed_wfe = run([])
+    _, _, removed_wfe, _ = run([])
+    assert np.mean(with_loop_sky) < np.mean(dm_only_sky) / 2.5**2  # the telemetry says so too
     assert with_loop_tip_tilt < dm_only_tip_tilt / 2.5
     assert with_loop_wfe < 0.8 * dm_only_wfe
     assert with_loop_wfe == pytest.approx(removed_wfe, rel=0.15)

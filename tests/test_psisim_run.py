@@ -363,6 +363,13 @@ def test_a_run_says_what_it_will_cost_and_dry_run_only_says_it(tmp_path, store):
     assert "memory about" in lines[0]
     estimates = [line for line in lines if ": estimate: " in line]
     assert len(estimates) == 1 and "timed over 10 steps after 10" in estimates[0]
+    # The run keeps its residual tip/tilt on the sky, per step and as RMS in its record.
+    telemetry = Table.read(out / "telemetry.ecsv")
+    assert {"tip_mas", "tilt_mas"} <= set(telemetry.colnames) and len(telemetry) == 50
+    residual = json.loads((out / "run.json").read_text())["tip_tilt_residual_mas"]
+    assert residual["total"] == pytest.approx(
+        np.sqrt(np.mean(telemetry["tip_mas"] ** 2 + telemetry["tilt_mas"] ** 2))
+    )
     refused = _psisim(*_run_args(out, store, "--resume", "--dry-run"))
     assert refused.returncode == 2 and "--dry-run estimates a new run" in refused.stderr
 
@@ -382,3 +389,14 @@ def test_a_tip_tilt_loop_is_its_own_configuration_on_the_same_calibration():
     assert (loop.tip_tilt_gain, loop.tip_tilt_delay_frames) == (0.5, 2)
     assert loop.config_hash != plain.config_hash
     assert loop.calibration_key == plain.calibration_key  # the DM's calibration is the same
+
+
+def test_telemetry_gives_the_residual_tip_tilt_on_the_sky(store):
+    """A 20 mas tilt of the wavefront along x (an OPD of 20 mas x x) reads 20 mas of tip and no
+    tilt in the first frame's telemetry (before any command acts)."""
+    engine = _engine(store, NO_TURBULENCE)
+    angle = 20 / (180 / np.pi * 3600e3)  # rad
+    engine.aberrations.screen_wavefront = angle * np.asarray(engine.pupil_grid.x)
+    frame = engine.step()
+    assert frame["tip_mas"] == pytest.approx(20, rel=1e-6)
+    assert abs(frame["tilt_mas"]) < 1e-6

@@ -48,6 +48,16 @@ class StageTimer:
         self.seconds[stage].append(time.perf_counter() - start)
 
 
+#: Milliarcseconds per radian.
+RAD_TO_MAS = 180 / math.pi * 3600e3
+
+
+def _gradient(mode: np.ndarray, coordinate: np.ndarray, weights: np.ndarray) -> float:
+    """The weighted least-squares slope of ``mode`` along ``coordinate`` [per m]."""
+    centred = coordinate - np.sum(weights * coordinate) / np.sum(weights)
+    return float(np.sum(weights * mode * centred) / np.sum(weights * centred**2))
+
+
 @contextmanager
 def _untimed(stage: str):
     yield
@@ -102,6 +112,16 @@ class Engine:
         weights = np.asarray(self.aperture, dtype=float)
         self._weights = weights / weights.sum()
         self._modes = pupils.tip_tilt_basis(self.pupil_grid, self._weights)
+        #: The wavefront's tilt on the sky [mas] per coefficient [m] of the tip and tilt modes:
+        #: each mode's slope across the pupil (its least-squares gradient along x or y).
+        self._mas_per_tip_tilt = np.array(
+            [
+                _gradient(mode, coordinate, self._weights) * RAD_TO_MAS
+                for mode, coordinate in zip(
+                    self._modes[1:], (self.pupil_grid.x, self.pupil_grid.y), strict=True
+                )
+            ]
+        )
         self.deformable_mirror = make_deformable_mirror(config, self.pupil_grid, self.aperture)
         self.influence = self.deformable_mirror.influence_functions.transformation_matrix.tocsr()
         self.estimator = PyramidEstimator(config)
@@ -286,6 +306,7 @@ class Engine:
         with timer("coronagraph"):
             coronagraphic = self.coronagraphic(opd)
         residual = remove_modes(opd, self._modes[:1], self._weights)
+        tip_mas, tilt_mas = (self._modes[1:] @ (self._weights * opd)) * self._mas_per_tip_tilt
         wfe = math.sqrt(float(np.sum(self._weights * residual**2)))
         for controller in self.controllers:
             controller.advance()
@@ -294,6 +315,8 @@ class Engine:
             "strehl": float(np.max(psf)),
             "wfe_nm": wfe * 1e9,
             "slopes_rms": float(np.sqrt(np.mean(slopes**2))),
+            "tip_mas": float(tip_mas),
+            "tilt_mas": float(tilt_mas),
             "slopes": slopes,
             "psf": psf,
             "coronagraph": coronagraphic,

@@ -7,7 +7,8 @@ The folder holds
   definition, the system and scenario as used (``definition``,
   `psisim.config.recorded_definition`);
 - ``telemetry.ecsv``: one row per step (``time_s``, ``strehl`` at the science wavelength,
-  ``wfe_nm`` residual RMS in the pupil, ``slopes_rms``);
+  ``wfe_nm`` residual RMS in the pupil, ``slopes_rms``, ``tip_mas`` and ``tilt_mas`` the residual
+  tip and tilt on the sky);
 - ``psf.fits`` and ``coronagraph.fits``: one plane per simulated second (the sum of that second's
   frames; a last, shorter plane when the duration is not a whole number of seconds), in units of
   the peak of the unaberrated PSF per frame, with the unaberrated PSF in an extension;
@@ -26,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import json
+import math
 import os
 import pickle
 import platform
@@ -51,7 +53,7 @@ from psisim.config import SimulationConfig, config_from_dict
 from psisim.products.report_section import write_report_section
 
 RUN_FILE, CHECKPOINT_FILE = "run.json", "checkpoint.pkl"
-TELEMETRY_COLUMNS = ("time_s", "strehl", "wfe_nm", "slopes_rms")
+TELEMETRY_COLUMNS = ("time_s", "strehl", "wfe_nm", "slopes_rms", "tip_mas", "tilt_mas")
 
 
 @contextlib.contextmanager
@@ -123,8 +125,10 @@ class Accumulator:
         self.last = None  # the last frame's images and slopes
 
     def add(self, frame: dict) -> None:
+        rows = len(self.telemetry["time_s"])
         for column in TELEMETRY_COLUMNS:
-            self.telemetry[column].append(frame[column])
+            # A column added since an accumulator was checkpointed: its earlier rows unknown.
+            self.telemetry.setdefault(column, [math.nan] * rows).append(frame[column])
         self.last = {key: frame[key] for key in ("time_s", "psf", "coronagraph", "slopes")}
         self._psf += np.asarray(frame["psf"]).reshape(self._psf.shape)
         self._coronagraph += np.asarray(frame["coronagraph"]).reshape(self._psf.shape)
@@ -252,6 +256,21 @@ def loop_health(wfe_nm) -> dict:
         "wfe_nm_best_tenth": min(means),
         "wfe_nm_last_tenth": means[-1],
         "diverged": means[-1] > 2 * min(means),
+    }
+
+
+def tip_tilt_residual(telemetry: dict) -> dict:
+    """RMS [mas] of the residual tip, tilt and both on the sky over a run's steps (NaN rows, from
+    before the columns were kept, left out)."""
+    tip, tilt = (np.asarray(telemetry.get(c, []), float) for c in ("tip_mas", "tilt_mas"))
+    known = np.isfinite(tip) & np.isfinite(tilt)
+    if not known.any():
+        return {"tip": None, "tilt": None, "total": None}
+    tip, tilt = tip[known], tilt[known]
+    return {
+        "tip": float(np.sqrt(np.mean(tip**2))),
+        "tilt": float(np.sqrt(np.mean(tilt**2))),
+        "total": float(np.sqrt(np.mean(tip**2 + tilt**2))),
     }
 
 
@@ -407,6 +426,7 @@ class Run:
         record.setdefault("machine", machine_description())  # records made before it was kept
         record.update(
             loop=loop_health(accumulator.telemetry["wfe_nm"]),
+            tip_tilt_residual_mas=tip_tilt_residual(accumulator.telemetry),
             status="complete",
             finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
             calibration_reused=engine.calibration_reused,
