@@ -266,8 +266,8 @@ class Engine:
 
     def tip_tilt_surface(self, commands: np.ndarray) -> np.ndarray:
         """The tip/tilt mirror's surface [m] for its two commands: the RMS [m] over the pupil of
-        its tip and of its tilt (the aperture-weighted orthonormal modes, rescaled)."""
-        return (commands * np.sqrt(np.sum(self._weights))) @ self._modes[1:]
+        its tip and of its tilt (the modes are orthonormal over the normalised aperture)."""
+        return commands @ self._modes[1:]
 
     def tip_tilt_reconstructor(self) -> np.ndarray:
         """The 2 x 2 inverse of the slopes' means' response to the tip/tilt mirror, by push-pull
