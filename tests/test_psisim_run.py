@@ -8,6 +8,7 @@ import copy
 import hashlib
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -400,3 +401,21 @@ def test_telemetry_gives_the_residual_tip_tilt_on_the_sky(store):
     frame = engine.step()
     assert frame["tip_mas"] == pytest.approx(20, rel=1e-6)
     assert abs(frame["tilt_mas"]) < 1e-6
+
+
+def test_an_accumulator_kept_before_a_telemetry_column_reads_it_as_unknown():
+    """Checkpoints and kept segments pickle their `Accumulator`; one written before a column
+    existed gets it, its rows unknown (NaN), and goes on taking frames."""
+    from psisim.products.run import TELEMETRY_COLUMNS, Accumulator
+
+    old = Accumulator((2, 2), 10)
+    for column in ("tip_mas", "tilt_mas"):
+        del old.telemetry[column]
+    for column in old.telemetry:
+        old.telemetry[column] += [1.0, 2.0]
+    restored = pickle.loads(pickle.dumps(old))
+    assert set(restored.telemetry) == set(TELEMETRY_COLUMNS)
+    assert np.isnan(restored.telemetry["tip_mas"]).all() and len(restored.telemetry["tip_mas"]) == 2
+    frame = {column: 3.0 for column in TELEMETRY_COLUMNS}
+    restored.add(frame | {"psf": np.zeros(4), "coronagraph": np.zeros(4), "slopes": np.zeros(2)})
+    assert restored.telemetry["tip_mas"][-1] == 3.0 and restored.telemetry["wfe_nm"] == [1, 2, 3]

@@ -120,7 +120,8 @@ def _tip_tilt_term(system, atmosphere, diameter, r0, layers, frame_rate) -> Term
     per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
 
     def on_sky_mas(variance_per_axis):  # the plane 2 a x / R: an angle 4 a / D lambda / (2 pi)
-        return math.sqrt(variance_per_axis) * 4 / diameter * 500e-9 / (2 * math.pi) * 206264806.2
+        angle = math.sqrt(variance_per_axis) * 4 / diameter * 500e-9 / (2 * math.pi)
+        return angle * u.rad.to(u.mas)
 
     source = f"Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m"
     loop = system.tip_tilt

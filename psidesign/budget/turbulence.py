@@ -59,15 +59,22 @@ def greenwood_frequency(r0: u.Quantity, wind_speed: u.Quantity) -> u.Quantity:
     return (0.427 * wind_speed / r0).to(u.Hz)
 
 
+def _tilt_integral(diameter: float, r0: float, outer_scale: float, left) -> float:
+    """Both axes of the Zernike tilt's variance [rad^2 at r0's wavelength], the spectrum weighted
+    by ``left(frequency [cycles/m])`` (the fraction of each spatial frequency left), integrated
+    on a logarithmic grid of x = pi D f."""
+    x = np.geomspace(1e-6, 200.0, 4001)
+    frequency = x / (math.pi * diameter)
+    filter_ = 16 * (scipy.special.jv(2, x) / x) ** 2
+    integrand = phase_psd(frequency, r0, outer_scale) * filter_ * left(frequency)
+    return float(np.trapezoid(integrand * 2 * math.pi * frequency**2, np.log(frequency)))
+
+
 def tilt_variance(diameter: float, r0: float, outer_scale: float) -> float:
     """Variance of the Zernike tilt of the turbulence per axis [rad^2 at r0's wavelength] over a
     circular pupil of ``diameter`` [m], for von Karman turbulence (``outer_scale`` [m], may be
-    ``inf``); see the module docstring. Integrated on a logarithmic grid of frequencies."""
-    x = np.geomspace(1e-6, 200.0, 20001)  # x = pi D f
-    frequency = x / (math.pi * diameter)
-    filter_ = 16 * (scipy.special.jv(2, x) / x) ** 2
-    integrand = phase_psd(frequency, r0, outer_scale) * filter_ * math.pi * frequency
-    return float(np.trapezoid(integrand * frequency, np.log(frequency)))
+    ``inf``); see the module docstring."""
+    return _tilt_integral(diameter, r0, outer_scale, np.ones_like) / 2
 
 
 def tilt_residual_variance(
@@ -76,14 +83,13 @@ def tilt_residual_variance(
     """Variance [rad^2 at r0's wavelength] of both axes of the Zernike tilt left by a tip/tilt
     loop of rejection ``rejection(temporal frequency [Hz])`` = |E|^2, for frozen-flow ``layers``
     of (Cn^2 fraction, vx, vy [m/s]); with ``rejection`` = 1, twice `tilt_variance`."""
-    x = np.geomspace(1e-6, 200.0, 4001)[:, None]  # x = pi D f
-    frequency = x / (math.pi * diameter)
     angle = np.linspace(0, 2 * math.pi, 256, endpoint=False)[None, :]
-    left = sum(
-        fraction * rejection(np.abs(frequency * (vx * np.cos(angle) + vy * np.sin(angle))))
-        for fraction, vx, vy in layers
-    ).mean(axis=1)
-    filter_ = 16 * (scipy.special.jv(2, x[:, 0]) / x[:, 0]) ** 2
-    f = frequency[:, 0]
-    integrand = phase_psd(f, r0, outer_scale) * filter_ * left * 2 * math.pi * f
-    return float(np.trapezoid(integrand * f, np.log(f)))
+
+    def left(frequency):  # the rejection at f . v, averaged over directions and layers
+        f = frequency[:, None]
+        return sum(
+            fraction * rejection(np.abs(f * (vx * np.cos(angle) + vy * np.sin(angle))))
+            for fraction, vx, vy in layers
+        ).mean(axis=1)
+
+    return _tilt_integral(diameter, r0, outer_scale, left)

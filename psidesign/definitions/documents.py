@@ -37,16 +37,8 @@ def unknown_name(where: str, what: str, name: str, known) -> DesignError:
     known = sorted(set(known))
     close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
     if close:
-        quoted = [repr(c) for c in close]
-        hint = (
-            "did you mean "
-            + (
-                " or ".join(quoted)
-                if len(quoted) < 3
-                else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
-            )
-            + "?"
-        )
+        *others, last = [repr(c) for c in close]
+        hint = f"did you mean {', '.join(others) + ' or ' if others else ''}{last}?"
     elif len(known) <= 12:
         hint = f"known: {', '.join(known)}"
     else:

@@ -74,9 +74,9 @@ def check_requirements(
     requirements = system.requirements
     checks = []
     unstated = [s.name for s in system.surfaces if s.usable_from is None or s.usable_to is None]
-    for limit, side, pick, upper in (
-        (requirements.usable_from, "shortest", max, True),
-        (requirements.usable_to, "longest", min, False),
+    for limit, bound, side, pick, upper in (
+        (requirements.usable_from, "usable_from", "shortest", max, True),
+        (requirements.usable_to, "usable_to", "longest", min, False),
     ):
         if limit is None or not system.surfaces:
             continue
@@ -93,7 +93,6 @@ def check_requirements(
                 )
             )
             continue
-        bound = "usable_from" if upper else "usable_to"
         achieved = pick(getattr(s, bound) for s in system.surfaces)
         checks.append(_bound(name, achieved, limit.to(u.um), upper=upper))
     if compared is not None:

@@ -124,11 +124,17 @@ class Accumulator:
         self._steps = 0
         self.last = None  # the last frame's images and slopes
 
-    def add(self, frame: dict) -> None:
+    def __setstate__(self, state: dict) -> None:
+        """Unpickled (a checkpoint, a kept segment): a telemetry column added since it was
+        written has its rows unknown (NaN)."""
+        self.__dict__.update(state)
         rows = len(self.telemetry["time_s"])
         for column in TELEMETRY_COLUMNS:
-            # A column added since an accumulator was checkpointed: its earlier rows unknown.
-            self.telemetry.setdefault(column, [math.nan] * rows).append(frame[column])
+            self.telemetry.setdefault(column, [math.nan] * rows)
+
+    def add(self, frame: dict) -> None:
+        for column in TELEMETRY_COLUMNS:
+            self.telemetry[column].append(frame[column])
         self.last = {key: frame[key] for key in ("time_s", "psf", "coronagraph", "slopes")}
         self._psf += np.asarray(frame["psf"]).reshape(self._psf.shape)
         self._coronagraph += np.asarray(frame["coronagraph"]).reshape(self._psf.shape)

@@ -18,7 +18,6 @@ records the segments and the burn-in, and the kept segments are removed.
 from __future__ import annotations
 
 import itertools
-import math
 import pickle
 import shutil
 import time
@@ -88,9 +87,8 @@ def assembled(parts: list[dict], shape, steps_per_plane: int) -> Accumulator:
     whole = Accumulator(shape, steps_per_plane)
     for part in sorted(parts, key=lambda p: p["bounds"]):
         accumulator = part["accumulator"]
-        rows = len(accumulator.telemetry["time_s"])
-        for column in whole.telemetry:  # a column added since a segment was kept: unknown there
-            whole.telemetry[column].extend(accumulator.telemetry.get(column, [math.nan] * rows))
+        for column, values in accumulator.telemetry.items():
+            whole.telemetry[column].extend(values)
         whole.psf_planes += accumulator.psf_planes
         whole.coronagraph_planes += accumulator.coronagraph_planes
         whole.plane_steps += accumulator.plane_steps
