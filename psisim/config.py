@@ -75,6 +75,10 @@ class SimulationConfig:
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
     tip_tilt_delay_frames: int = 1
+    #: Vibration lines: (frequency [Hz], RMS on the sky [rad], direction from x [rad], damping).
+    vibrations: tuple[tuple[float, float, float, float], ...] = ()
+    #: A measured vibration PSD: rows of (frequency [Hz], tip and tilt PSD [rad^2 / Hz]).
+    vibration_spectrum: tuple[tuple[float, float, float], ...] = ()
 
     @property
     def steps(self) -> int:
@@ -111,14 +115,20 @@ class SimulationConfig:
         means every frame (as in the paper, whose turbulence has none) and corrects tip/tilt only
         through the uneven slope response at the pupil's edge. Measured on Keck II (3 s, fast
         engine): 140-400 nm of tip/tilt left of the turbulence's 1,400-2,500 nm, 190-430 nm of
-        residual in all against ~150 nm with it removed. None when tip/tilt is removed or a tip/tilt
-        loop corrects it."""
-        if self.tip_tilt_removed or self.tip_tilt_gain > 0:
+        residual in all against ~150 nm with it removed. The same holds of vibrations. None when
+        there is no tip/tilt to correct or a tip/tilt loop corrects it."""
+        vibrating = bool(self.vibrations or self.vibration_spectrum)
+        if (self.tip_tilt_removed and not vibrating) or self.tip_tilt_gain > 0:
             return None
+        kept = (
+            "vibrations move the image"
+            if self.tip_tilt_removed
+            else "tip/tilt is kept in the turbulence (scenario.atmosphere.tip_tilt_removed = false)"
+        )
         return (
-            "tip/tilt is kept in the turbulence (scenario.atmosphere.tip_tilt_removed = false) and "
-            "there is no tip/tilt loop ([tip_tilt]): the DM loop removes the slopes' means and "
-            "corrects tip/tilt only in part (Keck II leaves 140-400 nm of it)"
+            f"{kept} and there is no tip/tilt loop ([tip_tilt]): the DM loop removes the slopes' "
+            "means and corrects tip/tilt only in part (Keck II leaves 140-400 nm of the "
+            "turbulence's)"
         )
 
     @property
@@ -187,7 +197,13 @@ class SimulationConfig:
 
 
 #: Fields added to the configuration after runs were kept, with the value every earlier run had.
-_ADDED_FIELDS = {"pyramid_faces": 4, "tip_tilt_gain": 0.0, "tip_tilt_delay_frames": 1}
+_ADDED_FIELDS = {
+    "pyramid_faces": 4,
+    "tip_tilt_gain": 0.0,
+    "tip_tilt_delay_frames": 1,
+    "vibrations": (),
+    "vibration_spectrum": (),
+}
 
 
 def _hash(document: dict) -> str:
@@ -269,6 +285,8 @@ def simulation_config(
         for layer in atmosphere.layers
     )
     simulation = system.simulation
+    scenario.check_vibrations(loop.frame_rate, f"{system.source} [loop]")
+    spectrum = scenario.vibration_spectrum
     return SimulationConfig(
         system=system.name,
         scenario=scenario.name,
@@ -309,6 +327,25 @@ def simulation_config(
         pyramid_faces=wfs.pyramid_faces,
         tip_tilt_gain=system.tip_tilt.gain if system.tip_tilt else 0.0,
         tip_tilt_delay_frames=system.tip_tilt.delay_frames if system.tip_tilt else 1,
+        vibrations=tuple(
+            (
+                float(line.frequency.to_value(u.Hz)),
+                float(line.rms.to_value(u.rad)),
+                float(line.direction.to_value(u.rad)),
+                line.damping,
+            )
+            for line in scenario.vibrations
+        ),
+        vibration_spectrum=()
+        if spectrum is None
+        else tuple(
+            zip(
+                spectrum.frequency.to_value(u.Hz).tolist(),
+                spectrum.tip.to_value(u.rad**2 / u.Hz).tolist(),
+                spectrum.tilt.to_value(u.rad**2 / u.Hz).tolist(),
+                strict=True,
+            )
+        ),
     )
 
 
@@ -338,7 +375,9 @@ def definition_of_record(record: dict) -> tuple[System, Scenario] | None:
 def config_from_dict(document: dict) -> SimulationConfig:
     """Rebuild a configuration from `SimulationConfig.to_dict` (JSON turned its tuples to lists)."""
     document = dict(document)
-    document["layers"] = tuple(tuple(layer) for layer in document["layers"])
+    for key in ("layers", "vibrations", "vibration_spectrum"):
+        if key in document:
+            document[key] = tuple(tuple(row) for row in document[key])
     return SimulationConfig(**document)
 
 

@@ -266,7 +266,13 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
     assert (four.pyramid_faces, three.pyramid_faces) == (4, 3)
     assert three.config_hash != four.config_hash
     assert three.calibration_key != four.calibration_key
-    added = ("pyramid_faces", "tip_tilt_gain", "tip_tilt_delay_frames")
+    added = (
+        "pyramid_faces",
+        "tip_tilt_gain",
+        "tip_tilt_delay_frames",
+        "vibrations",
+        "vibration_spectrum",
+    )
     before = {k: v for k, v in four.to_dict().items() if k not in added}
     assert (
         four.config_hash

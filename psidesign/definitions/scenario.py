@@ -6,7 +6,9 @@ A scenario is a TOML file (built-in under ``budgets/scenarios/``, or a user's ow
 frozen-flow wind of one layer, or ``[[atmosphere.layers]]`` with Cn^2 fractions), the
 ``[guide_star]`` magnitude in the WFS band, and the non-atmospheric ``[aberrations]``: primary
 segment pistons (a surface RMS on the primary, static or refreshed) and a power-law phase screen of
-given peak-to-valley.
+given peak-to-valley. Telescope vibrations are ``[[vibrations]]`` lines (frequency, RMS on the
+sky, direction, damping) and an optional measured ``vibration_spectrum`` file (frequency, PSD of
+tip and of tilt); they move the image whether or not the turbulence keeps its tip/tilt.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import astropy.units as u
+import numpy as np
 
 from psidesign.definitions.documents import (
     build_section,
@@ -81,6 +84,75 @@ class Aberrations:
 
 
 @dataclass(frozen=True)
+class Vibration:
+    """One narrow-band telescope vibration of the image on the sky (e.g. Keck's 29 Hz line:
+    Neyman 2009, KAON 680, after Dekens' thesis): ``rms`` along ``angle`` from the tip (x) axis, or
+    along ``axis`` = tip / tilt. ``damping`` 0 is a pure line; > 0 the line of a damped oscillator
+    driven by white noise, PSD ~ 1 / ((f0^2 - f^2)^2 + (2 damping f0 f)^2) (the second-order
+    vibration model of Meimon et al. 2010, JOSA A 27, A122), of width ~ 2 damping f0."""
+
+    frequency: u.Quantity = spec("frequency")
+    rms: u.Quantity = spec("angle")
+    angle: u.Quantity | None = spec("direction", None)
+    axis: str | None = spec("text", None, choices=("tip", "tilt"))
+    damping: float = spec("fraction", 0.0)
+
+    @property
+    def direction(self) -> u.Quantity:
+        """The direction it moves the image along, from the tip (x) axis."""
+        if self.angle is not None:
+            return self.angle
+        return 90 * u.deg if self.axis == "tilt" else 0 * u.deg
+
+
+@dataclass(frozen=True)
+class VibrationSpectrum:
+    """A measured one-sided PSD of the image motion on the sky [arcsec^2 / Hz] per axis, read from
+    a CSV file with the columns ``frequency_hz``, ``tip_mas2_per_hz``, ``tilt_mas2_per_hz``."""
+
+    path: str
+    frequency: u.Quantity
+    tip: u.Quantity
+    tilt: u.Quantity
+
+    def rms(self) -> tuple[u.Quantity, u.Quantity]:
+        """The RMS of tip and of tilt it holds (the PSD integrated, trapezoids)."""
+        f = self.frequency.to_value(u.Hz)
+        return tuple(
+            np.sqrt(np.trapezoid(psd.to_value(u.mas**2 / u.Hz), f)) * u.mas
+            for psd in (self.tip, self.tilt)
+        )
+
+
+def read_vibration_spectrum(path: str, where: str) -> VibrationSpectrum:
+    """Read a `VibrationSpectrum` CSV; refuse a missing file, missing columns, a frequency axis that
+    is not increasing from 0 or more, or a negative PSD."""
+    from astropy.io import ascii
+    from astropy.io.ascii import InconsistentTableError
+
+    columns = ("frequency_hz", "tip_mas2_per_hz", "tilt_mas2_per_hz")
+    try:
+        table = ascii.read(path, format="csv")
+    except (OSError, InconsistentTableError, ValueError) as error:
+        raise DesignError(f"{where} = {path!r}: cannot read it as CSV ({error})") from None
+    missing = [c for c in columns if c not in table.colnames]
+    if missing:
+        raise DesignError(f"{where} = {path!r}: missing column(s) {', '.join(missing)}")
+    try:
+        frequency, tip, tilt = (np.asarray(table[c], dtype=float) for c in columns)
+    except ValueError:
+        raise DesignError(f"{where} = {path!r}: expected numbers in {', '.join(columns)}") from None
+    if len(frequency) < 2 or not np.all(np.isfinite([frequency, tip, tilt])):
+        raise DesignError(f"{where} = {path!r}: expected two or more rows of finite numbers")
+    if frequency[0] < 0 or np.any(np.diff(frequency) <= 0):
+        raise DesignError(f"{where} = {path!r}: frequency_hz must increase from 0 or more")
+    if np.any(tip < 0) or np.any(tilt < 0):
+        raise DesignError(f"{where} = {path!r}: a power spectral density cannot be negative")
+    density = u.mas**2 / u.Hz
+    return VibrationSpectrum(path, frequency * u.Hz, tip * density, tilt * density)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Observing conditions a system is simulated or budgeted in: duration [time], seed, the
     atmosphere, the guide star and the non-atmospheric aberrations (quantities with units)."""
@@ -94,6 +166,26 @@ class Scenario:
     guide_star: GuideStar
     aberrations: Aberrations = field(default_factory=Aberrations)
     exposure: u.Quantity | None = None
+    vibrations: tuple[Vibration, ...] = ()
+    vibration_spectrum: VibrationSpectrum | None = None
+
+    def check_vibrations(self, frame_rate: u.Quantity, where: str) -> None:
+        """Refuse vibrations above half the frame rate: a loop sampling once a frame sees them
+        aliased to other frequencies (both the budget's loop model and the simulation)."""
+        nyquist = (frame_rate / 2).to(u.Hz)
+        for index, line in enumerate(self.vibrations):
+            if line.frequency > nyquist:
+                raise DesignError(
+                    f"{self.source}: [[vibrations]] #{index + 1} at {line.frequency:g} is above "
+                    f"half the frame rate of {where} ({nyquist:g})"
+                )
+        spectrum = self.vibration_spectrum
+        if spectrum is not None and spectrum.frequency[-1] > nyquist:
+            raise DesignError(
+                f"{self.source}: vibration_spectrum {spectrum.path!r} reaches "
+                f"{spectrum.frequency[-1]:g}, above half the frame rate of {where} ({nyquist:g}): "
+                "trim it there"
+            )
 
 
 _SECTIONS = {"atmosphere": Atmosphere, "guide_star": GuideStar, "aberrations": Aberrations}
@@ -134,7 +226,16 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
     DesignError
         When a key is unknown, missing or of the wrong kind.
     """
-    known = {"name", "description", "duration", "seed", "exposure", *_SECTIONS}
+    known = {
+        "name",
+        "description",
+        "duration",
+        "seed",
+        "exposure",
+        "vibrations",
+        "vibration_spectrum",
+        *_SECTIONS,
+    }
     unknown = sorted(set(raw) - known)
     if unknown:
         raise unknown_name(source, "section or key", unknown[0], known)
@@ -155,7 +256,34 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
         exposure=None
         if raw.get("exposure") is None
         else parse_value("time", raw["exposure"], f"{source}: exposure"),
+        vibrations=_vibrations(raw.get("vibrations", []), f"{source}: [[vibrations]]"),
+        vibration_spectrum=None
+        if raw.get("vibration_spectrum") is None
+        else read_vibration_spectrum(
+            _beside(source, parse_value("text", raw["vibration_spectrum"], "")),
+            f"{source}: vibration_spectrum",
+        ),
     )
+
+
+def _vibrations(raw, where: str) -> tuple[Vibration, ...]:
+    if not isinstance(raw, list):
+        raise DesignError(f"{where}: expected a list of [[vibrations]] tables")
+    lines = tuple(
+        build_section(Vibration, entry, f"{where} #{index + 1}") for index, entry in enumerate(raw)
+    )
+    for index, line in enumerate(lines):
+        if line.angle is not None and line.axis is not None:
+            raise DesignError(f"{where} #{index + 1}: give its angle or its axis, not both")
+    return lines
+
+
+def _beside(source: str, path: str) -> str:
+    """A file a scenario names: as given when absolute, else beside the scenario's file (or in the
+    current folder for a built-in scenario)."""
+    if os.path.isabs(path) or not os.path.isfile(source):
+        return path
+    return os.path.join(os.path.dirname(os.path.abspath(source)), path)
 
 
 def _apply_override(raw: dict, key: str, value) -> None:

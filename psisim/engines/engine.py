@@ -28,6 +28,7 @@ from psisim.control.calibration import CalibrationStore, calibrate, push_pull_co
 from psisim.control.controllers import Integrator
 from psisim.disturbances.aberrations import Aberrations
 from psisim.disturbances.atmosphere import Atmosphere, remove_modes
+from psisim.disturbances.vibrations import Vibrations
 from psisim.optics import pupils
 from psisim.optics.deformable_mirror import make_deformable_mirror
 from psisim.wavefront_sensing.pyramid import PyramidEstimator
@@ -147,6 +148,8 @@ class Engine:
             matrix = np.empty(shape, self.reconstructor_dtype)
             matrix.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
             self.calibration_reused = False
+        if config.tip_tilt_gain > 0:
+            self._leave_tip_tilt(matrix)
         self.reconstructor = self.loop_reconstructor(matrix)
         #: The loop's controllers, run in turn every step: the paper's integrator on the DM,
         #: reading the slopes (their means removed), and with a ``[tip_tilt]`` loop an
@@ -172,17 +175,25 @@ class Engine:
                     selection=slice(slopes, slopes + 2),
                 )
             )
-        seeds = np.random.SeedSequence(config.seed).spawn(len(config.layers) + 2)
-        self.atmosphere = self._make_atmosphere(seeds[:-2])
+        # One stream each: the layers, the photon noise, the aberrations, the vibrations (spawned
+        # children depend only on their index: adding a stream leaves the others as they were).
+        layers = len(config.layers)
+        seeds = np.random.SeedSequence(config.seed).spawn(layers + 3)
+        self.atmosphere = self._make_atmosphere(seeds[:layers])
         segments = (
             pupils.segment_matrix(config, self.pupil_grid)
             if (config.segment_piston_rms > 0)
             else None
         )
         self.aberrations = Aberrations(
-            config, self.pupil_grid, self.aperture, segments, np.random.default_rng(seeds[-1])
+            config,
+            self.pupil_grid,
+            self.aperture,
+            segments,
+            np.random.default_rng(seeds[layers + 1]),
         )
-        self.noise_rng = np.random.default_rng(seeds[-2])
+        self.noise_rng = np.random.default_rng(seeds[layers])
+        self.vibrations = Vibrations(config, np.random.default_rng(seeds[layers + 2]))
         self.photon_noise = True
         self.step_index = 0
 
@@ -269,6 +280,21 @@ class Engine:
         its tip and of its tilt (the modes are orthonormal over the normalised aperture)."""
         return commands @ self._modes[1:]
 
+    def _leave_tip_tilt(self, matrix: np.ndarray, rows: int = 512) -> None:
+        """Make the DM's reconstructor leave tip and tilt to the tip/tilt mirror, in place: from
+        every command it gives, take out the actuator pattern of tip and tilt, so that the DM's
+        surface has none. With M the tip/tilt coefficients of each actuator's surface (2 x
+        actuators) and A = M^T (M M^T)^-1 (the patterns, each actuator in proportion to the
+        mode under it: M A = 1), the reconstructor becomes (1 - A M) R, and M (1 - A M) = 0.
+        Otherwise the two loops would both correct tip/tilt, the DM through the uneven slope
+        response at the pupil's edge."""
+        overlap = (self.influence.T @ (self._weights[:, None] * self._modes[1:].T)).T
+        patterns = overlap.T @ np.linalg.inv(overlap @ overlap.T)
+        tip_tilt_of_commands = overlap @ matrix  # (2, slopes)
+        for start in range(0, matrix.shape[0], rows):
+            block = slice(start, start + rows)
+            matrix[block] -= (patterns[block] @ tip_tilt_of_commands).astype(matrix.dtype)
+
     def tip_tilt_reconstructor(self) -> np.ndarray:
         """The 2 x 2 inverse of the slopes' means' response to the tip/tilt mirror, by push-pull
         of ``probe_fraction`` of the WFS wavelength RMS on each axis (noiseless frames)."""
@@ -282,6 +308,12 @@ class Engine:
             columns.append((plus - minus) / (2 * probe))
         return np.linalg.inv(np.array(columns).T)
 
+    def vibration_wavefront(self, time: float) -> np.ndarray:
+        """The vibrations' tip/tilt at ``time`` as a wavefront [m]: the tip and tilt modes with
+        the coefficients that tilt the image by their angles on the sky."""
+        angles_mas = self.vibrations.tip_tilt(time) * RAD_TO_MAS
+        return (angles_mas / self._mas_per_tip_tilt) @ self._modes[1:]
+
     def step(self, timer=_untimed) -> dict:
         """One loop step; returns the telemetry and the science images of the frame."""
         config = self.config
@@ -291,6 +323,8 @@ class Engine:
             self.atmosphere.evolve_until(now)
             # The turbulence as a wavefront error [m]: phase at 1 m wavelength is 2 pi x OPD.
             error = self.atmosphere.phase(1.0) / (2 * np.pi) + self.aberrations.wavefront(now)
+            if self.vibrations:
+                error = error + self.vibration_wavefront(now)
         with timer("dm"):
             opd = error + sum(controller.wavefront() for controller in self.controllers)
         with timer("wfs"):
