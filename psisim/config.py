@@ -74,7 +74,11 @@ class SimulationConfig:
     reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
-    tip_tilt_delay_frames: int = 1
+    tip_tilt_delay_frames: int = 1  # in the tip/tilt loop's own frames
+    tip_tilt_sensor: str = "pyramid"  # the pyramid's mean slopes, or "separate" (a centroid)
+    tip_tilt_rate: int = 1  # the separate sensor's frames per WFS frame
+    tip_tilt_wavelength: float = 0.0  # m, the separate sensor's
+    tip_tilt_photons: float = 0.0  # the separate sensor's photons per frame of its own
     #: Vibration lines: (frequency [Hz], RMS on the sky [rad], direction from x [rad], damping).
     vibrations: tuple[tuple[float, float, float, float], ...] = ()
     #: A measured vibration PSD: rows of (frequency [Hz], tip and tilt PSD [rad^2 / Hz]).
@@ -201,6 +205,10 @@ _ADDED_FIELDS = {
     "pyramid_faces": 4,
     "tip_tilt_gain": 0.0,
     "tip_tilt_delay_frames": 1,
+    "tip_tilt_sensor": "pyramid",
+    "tip_tilt_rate": 1,
+    "tip_tilt_wavelength": 0.0,
+    "tip_tilt_photons": 0.0,
     "vibrations": (),
     "vibration_spectrum": (),
 }
@@ -325,8 +333,7 @@ def simulation_config(
         interaction=simulation.interaction,
         reconstructor_precision=simulation.reconstructor_precision,
         pyramid_faces=wfs.pyramid_faces,
-        tip_tilt_gain=system.tip_tilt.gain if system.tip_tilt else 0.0,
-        tip_tilt_delay_frames=system.tip_tilt.delay_frames if system.tip_tilt else 1,
+        **_tip_tilt_fields(system, scenario, area),
         vibrations=tuple(
             (
                 float(line.frequency.to_value(u.Hz)),
@@ -347,6 +354,29 @@ def simulation_config(
             )
         ),
     )
+
+
+def _tip_tilt_fields(system: System, scenario: Scenario, area: float) -> dict:
+    """The ``tip_tilt_*`` fields of a system's ``[tip_tilt]`` loop (none: no loop)."""
+    loop = system.tip_tilt
+    if loop is None:
+        return {}
+    fields = {"tip_tilt_gain": loop.gain, "tip_tilt_delay_frames": loop.delay_frames}
+    if loop.sensor == "separate":
+        rate = loop.frame_rate(system.loop.frame_rate)
+        fields |= {
+            "tip_tilt_sensor": "separate",
+            "tip_tilt_rate": loop.rate,
+            "tip_tilt_wavelength": float(loop.wavelength.to_value(u.m)),
+            "tip_tilt_photons": photons_per_frame(
+                scenario.guide_star.magnitude,
+                PHOTOMETRIC_BANDS[loop.band],
+                area * u.m**2,
+                loop.throughput,
+                1 / rate,
+            ),
+        }
+    return fields
 
 
 def recorded_definition(system: tuple[dict, str], scenario: tuple[dict, str]) -> dict:

@@ -43,7 +43,14 @@ from dataclasses import dataclass
 import astropy.units as u
 import numpy as np
 
-from psidesign.budget import control_loop, residual_psd, static_aberrations, turbulence
+from psidesign.budget import (
+    control_loop,
+    residual_psd,
+    static_aberrations,
+    tip_tilt_sensing,
+    turbulence,
+    vibrations,
+)
 from psidesign.definitions.scenario import Scenario
 from psidesign.definitions.system import System
 from psidesign.errors import DesignError
@@ -113,44 +120,151 @@ def _nm(variance_rad2_500: float) -> float:
     return math.sqrt(variance_rad2_500) * 500.0 / (2 * math.pi)
 
 
-def _tip_tilt_term(system, atmosphere, diameter, r0, layers, frame_rate) -> Term:
-    """The turbulence's tip/tilt, kept: through the ``[tip_tilt]`` loop's rejection, or without
-    one its upper bound (the DM loop, which removes the slopes' means, corrects it only in part)."""
-    outer_scale = atmosphere.outer_scale.to_value(u.m)
-    per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
+def _tilt_mas(variance_per_axis: float, diameter: float) -> float:
+    """A Z-tilt's phase variance per axis [rad^2 at 500 nm] as an angle on the sky [mas]: the
+    plane 2 a x / R of RMS a tilts by 4 a / D radians of phase per metre."""
+    angle = math.sqrt(variance_per_axis) * 4 / diameter * 500e-9 / (2 * math.pi)
+    return angle * u.rad.to(u.mas)
 
-    def on_sky_mas(variance_per_axis):  # the plane 2 a x / R: an angle 4 a / D lambda / (2 pi)
-        angle = math.sqrt(variance_per_axis) * 4 / diameter * 500e-9 / (2 * math.pi)
-        return angle * u.rad.to(u.mas)
 
-    source = f"Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m"
-    loop = system.tip_tilt
-    if loop is None:
-        return Term(
-            "tip/tilt",
-            _nm(2 * per_axis),
-            f"upper bound, the turbulence's tip/tilt: {on_sky_mas(per_axis):.0f} mas RMS per "
-            f"axis on the sky ({source}); no tip/tilt loop, and the DM loop, which removes the "
-            "slopes' means, corrects it only in part (not modelled here; not in the contrast "
-            "curve)",
+def _tilt_nm(angle_variance_rad2: float, diameter: float) -> float:
+    """The wavefront error [nm] of an image motion of variance ``angle_variance_rad2`` (both axes
+    together) on the sky: a tilt theta across the pupil is the plane theta x, of RMS theta D / 4."""
+    return math.sqrt(angle_variance_rad2) * diameter / 4 * 1e9
+
+
+def _tip_tilt_terms(system, scenario, diameter, r0, layers, frame_rate, wfs_photons) -> list:
+    """The tip/tilt terms: the turbulence's tip/tilt (excluded when the scenario removes it, as
+    the paper does), the vibrations when it has any, and with a ``[tip_tilt]`` loop its noise;
+    each through the loop's rejection (and noise transfer), or without a loop its upper bound,
+    the whole disturbance (the DM loop, which removes the slopes' means, corrects it only in
+    part)."""
+    atmosphere, loop = scenario.atmosphere, system.tip_tilt
+    vibrating = bool(scenario.vibrations) or scenario.vibration_spectrum is not None
+    unbounded = (
+        "no tip/tilt loop, and the DM loop, which removes the slopes' means, corrects it only "
+        "in part (not modelled here; not in the contrast curve)"
+    )
+    rejection = None
+    if loop is not None:
+        rate = loop.frame_rate(system.loop.frame_rate).to_value(u.Hz)
+        control_loop.check_stable(
+            rate, loop.gain, loop.delay_frames, f"{system.source}: [tip_tilt]"
         )
-    control_loop.check_stable(
-        frame_rate, loop.gain, loop.delay_frames, f"{system.source}: [tip_tilt]"
-    )
-    left = turbulence.tilt_residual_variance(
-        diameter,
-        r0,
-        outer_scale,
-        layers,
-        lambda f: control_loop.rejection(f, frame_rate, loop.gain, loop.delay_frames),
-    )
+        described = f"integrator, g = {loop.gain:g}, {loop.delay_frames} frame delay, {rate:g} Hz"
+
+        def rejection(f):
+            return control_loop.rejection(f, rate, loop.gain, loop.delay_frames)
+
+    terms = []
+    if atmosphere.tip_tilt_removed:
+        terms.append(
+            Term(
+                "tip/tilt",
+                0.0,
+                "excluded: tip and tilt are removed from the turbulence, as in the paper",
+            )
+        )
+    else:
+        outer_scale = atmosphere.outer_scale.to_value(u.m)
+        per_axis = turbulence.tilt_variance(diameter, r0, outer_scale)  # rad^2 at 500 nm
+        source = f"Noll's Z-tilt of von Karman turbulence, L0 = {outer_scale:g} m"
+        if loop is None:
+            terms.append(
+                Term(
+                    "tip/tilt",
+                    _nm(2 * per_axis),
+                    f"upper bound, the turbulence's tip/tilt: {_tilt_mas(per_axis, diameter):.0f} "
+                    f"mas RMS per axis on the sky ({source}); {unbounded}",
+                )
+            )
+        else:
+            left = turbulence.tilt_residual_variance(diameter, r0, outer_scale, layers, rejection)
+            terms.append(
+                Term(
+                    "tip/tilt",
+                    _nm(left),
+                    f"the turbulence's {_tilt_mas(per_axis, diameter):.0f} mas RMS per axis "
+                    f"({source}) through the tip/tilt loop's rejection ({described}, frozen "
+                    f"flow): {_tilt_mas(left / 2, diameter):.2f} mas per axis left; not in the "
+                    "contrast curve",
+                )
+            )
+    if vibrating:
+        terms.append(_vibration_term(scenario, diameter, frame_rate, loop, rejection, unbounded))
+    if loop is not None:
+        terms.append(_tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, described))
+    return terms
+
+
+def _vibration_term(scenario, diameter, frame_rate, loop, rejection, unbounded) -> Term:
+    """The vibrations' image motion, through the tip/tilt loop's rejection or, without a loop, all
+    of it (`psidesign.budget.vibrations`)."""
+    nyquist = frame_rate / 2
+    if rejection is None:
+        rejection = np.ones_like  # no loop rejects nothing
+    variance = 0.0  # rad^2 on the sky, both axes
+    described = []
+    for line in scenario.vibrations:
+        rms = line.rms.to_value(u.rad)
+        f0 = line.frequency.to_value(u.Hz)
+        variance += vibrations.residual_variance(rms, f0, line.damping, nyquist, rejection)
+        described.append(f"{line.rms.to(u.mas):.3g} at {line.frequency:g}")
+    spectrum = scenario.vibration_spectrum
+    if spectrum is not None:
+        f = spectrum.frequency.to_value(u.Hz)
+        for psd in (spectrum.tip, spectrum.tilt):
+            variance += vibrations.spectrum_residual_variance(
+                f, psd.to_value(u.rad**2 / u.Hz), rejection
+            )
+        tip, tilt = spectrum.rms()
+        described.append(f"the measured PSD {spectrum.path} ({tip:.3g} tip, {tilt:.3g} tilt)")
+    left = math.sqrt(variance) * u.rad.to(u.mas)
+    what = ", ".join(described)
+    if loop is None:
+        formula = f"upper bound, all of the vibrations: {what}; {unbounded}"
+    else:
+        formula = (
+            f"{what}, through the tip/tilt loop's rejection |E(f)|^2: {left:.2f} mas RMS on the "
+            "sky left; not in the contrast curve"
+        )
+    return Term("vibrations", _tilt_nm(variance, diameter), formula)
+
+
+def _tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, described) -> Term:
+    """The photon noise of the tip/tilt loop's measurement (`psidesign.budget.tip_tilt_sensing`)
+    through its noise gain, both axes."""
+    loop = system.tip_tilt
+    gain = control_loop.noise_gain(rate, loop.gain, loop.delay_frames)
+    if loop.sensor == "pyramid":
+        modulation = system.wfs.modulation_radius_lambda_d
+        wavelength = system.wfs.wavelength.to_value(u.m)
+        angle = tip_tilt_sensing.pyramid_tilt_noise(modulation, wavelength, wfs_photons, diameter)
+        how = (
+            f"the pyramid's mean slopes: (pi/2) m lambda / (D sqrt(N)) per axis, m = "
+            f"{modulation:g} lambda/D, N = {wfs_photons:.4g} photons a frame"
+        )
+    else:
+        area = math.pi / 4 * diameter**2
+        photons = photons_per_frame(
+            scenario.guide_star.magnitude,
+            PHOTOMETRIC_BANDS[loop.band],
+            area * u.m**2,
+            loop.throughput,
+            1 / (rate * u.Hz),
+        )
+        angle = tip_tilt_sensing.centroid_noise(loop.wavelength.to_value(u.m), photons, diameter)
+        how = (
+            f"a diffraction-limited centroid at {loop.wavelength:g}: lambda / (2 sqrt(2N) D) per "
+            f"axis, N = {photons:.4g} photons a frame ({loop.band}, throughput {loop.throughput:g};"
+            " the guide star's magnitude taken in that band)"
+        )
+    variance = 2 * angle**2 * gain  # rad^2 on the sky, both axes, on the tip/tilt mirror
     return Term(
-        "tip/tilt",
-        _nm(left),
-        f"the turbulence's {on_sky_mas(per_axis):.0f} mas RMS per axis ({source}) through the "
-        f"tip/tilt loop's rejection (integrator, g = {loop.gain:g}, {loop.delay_frames} frame "
-        f"delay, {frame_rate:g} Hz, frozen flow): {on_sky_mas(left / 2):.2f} mas per axis left; "
-        "no noise, no vibrations; not in the contrast curve",
+        "tip/tilt noise",
+        _tilt_nm(variance, diameter),
+        f"{how}, x noise gain {gain:.3f} ({described}): "
+        f"{math.sqrt(variance / 2) * u.rad.to(u.mas):.3f} mas per axis",
     )
 
 
@@ -283,15 +397,8 @@ def compute_budget(
         )
     for name, value in (budget.static or {}).items():
         terms.append(Term(name, value.to_value(u.nm), "static term given in the definition"))
-    if atmosphere.tip_tilt_removed:
-        tip_tilt = Term(
-            "tip/tilt",
-            0.0,
-            "excluded: tip and tilt are removed from the turbulence, as in the paper",
-        )
-    else:
-        tip_tilt = _tip_tilt_term(system, atmosphere, diameter, r0, layers, frame_rate)
-    terms.append(tip_tilt)
+    scenario.check_vibrations(loop.frame_rate, f"{system.source} [loop]")
+    terms += _tip_tilt_terms(system, scenario, diameter, r0, layers, frame_rate, photons)
     total = math.sqrt(sum(term.wfe_nm**2 for term in terms))
     wavelengths = budget.strehl_wavelengths or (wfs.wavelength, system.science.wavelength)
     strehl = {

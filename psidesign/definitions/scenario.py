@@ -127,20 +127,20 @@ class VibrationSpectrum:
 def read_vibration_spectrum(path: str, where: str) -> VibrationSpectrum:
     """Read a `VibrationSpectrum` CSV; refuse a missing file, missing columns, a frequency axis that
     is not increasing from 0 or more, or a negative PSD."""
-    from astropy.io import ascii
-    from astropy.io.ascii import InconsistentTableError
+    import csv
 
     columns = ("frequency_hz", "tip_mas2_per_hz", "tilt_mas2_per_hz")
     try:
-        table = ascii.read(path, format="csv")
-    except (OSError, InconsistentTableError, ValueError) as error:
+        with open(path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
         raise DesignError(f"{where} = {path!r}: cannot read it as CSV ({error})") from None
-    missing = [c for c in columns if c not in table.colnames]
+    missing = [c for c in columns if not rows or c not in rows[0]]
     if missing:
         raise DesignError(f"{where} = {path!r}: missing column(s) {', '.join(missing)}")
     try:
-        frequency, tip, tilt = (np.asarray(table[c], dtype=float) for c in columns)
-    except ValueError:
+        frequency, tip, tilt = (np.array([float(row[c]) for row in rows]) for c in columns)
+    except (TypeError, ValueError):
         raise DesignError(f"{where} = {path!r}: expected numbers in {', '.join(columns)}") from None
     if len(frequency) < 2 or not np.all(np.isfinite([frequency, tip, tilt])):
         raise DesignError(f"{where} = {path!r}: expected two or more rows of finite numbers")

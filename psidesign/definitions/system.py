@@ -108,12 +108,23 @@ class Loop:
 @dataclass(frozen=True)
 class TipTilt:
     """A tip/tilt mirror on its own loop, apart from the DM: an integrator on the tip/tilt the
-    sensor measures (``pyramid``: the means of the pyramid's slopes, which the DM's loop
-    removes, at the WFS frame rate)."""
+    sensor measures. ``pyramid``: the means of the pyramid's slopes (which the DM's loop
+    removes), at the WFS frame rate, from the WFS's photons. ``separate``: its own sensor, a
+    full-aperture image centroid at ``wavelength`` (diffraction-limited), ``rate`` frames per WFS
+    frame, on the guide star's photons in its ``band`` with its ``throughput``. ``delay_frames``
+    counts the tip/tilt loop's own frames."""
 
     gain: float = spec("ratio")
-    sensor: str = spec("text", "pyramid", choices=("pyramid",))
+    sensor: str = spec("text", "pyramid", choices=("pyramid", "separate"))
     delay_frames: int = spec("frames", 1)
+    rate: int = spec("count", 1)
+    wavelength: u.Quantity | None = spec("length", None)
+    band: str | None = spec("text", None, choices=("H", "K", "L'"))
+    throughput: float | None = spec("fraction", None)
+
+    def frame_rate(self, wfs_frame_rate: u.Quantity) -> u.Quantity:
+        """The tip/tilt loop's frame rate."""
+        return self.rate * wfs_frame_rate
 
 
 @dataclass(frozen=True)
@@ -403,6 +414,20 @@ def _check_consistency(system: System) -> None:
             f"{system.source}: [dm] actuators_across = {dm.actuators_across}: exceeds "
             f"actuators_manufactured = {dm.actuators_manufactured}"
         )
+    tip_tilt = system.tip_tilt
+    if tip_tilt is not None:
+        own = ("wavelength", "band", "throughput")
+        if tip_tilt.sensor == "separate":
+            missing = [key for key in own if getattr(tip_tilt, key) is None]
+            if missing:
+                raise DesignError(
+                    f"{system.source}: [tip_tilt] sensor = 'separate' needs {', '.join(missing)}"
+                )
+        elif tip_tilt.rate != 1 or any(getattr(tip_tilt, key) is not None for key in own):
+            raise DesignError(
+                f"{system.source}: [tip_tilt] sensor = 'pyramid' reads the WFS's frames: its "
+                "rate, wavelength, band and throughput are the WFS's (set sensor = 'separate')"
+            )
     if system.relay is not None and system.relay.kind == "ellipse":
         if system.relay.magnification is None:
             raise DesignError(f"{system.source}: [relay] kind = 'ellipse' needs 'magnification'")

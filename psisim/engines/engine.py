@@ -31,6 +31,7 @@ from psisim.disturbances.atmosphere import Atmosphere, remove_modes
 from psisim.disturbances.vibrations import Vibrations
 from psisim.optics import pupils
 from psisim.optics.deformable_mirror import make_deformable_mirror
+from psisim.wavefront_sensing.centroid import CentroidSensor
 from psisim.wavefront_sensing.pyramid import PyramidEstimator
 
 STAGES = ("atmosphere", "dm", "wfs", "reconstruct", "psf", "coronagraph")
@@ -165,20 +166,37 @@ class Engine:
                 selection=slice(0, slopes),
             )
         ]
+        # One stream each: the layers, the photon noise, the aberrations, the vibrations, the
+        # separate tip/tilt sensor's noise (spawned children depend only on their index: adding
+        # a stream leaves the others as they were).
+        layers = len(config.layers)
+        seeds = np.random.SeedSequence(config.seed).spawn(layers + 4)
+        #: The separate tip/tilt sensor (``[tip_tilt] sensor = "separate"``), or None.
+        self.centroid = None
         if config.tip_tilt_gain > 0:
+            if config.tip_tilt_sensor == "separate":
+                self.centroid = CentroidSensor(
+                    config.tip_tilt_wavelength,
+                    config.tip_tilt_photons,
+                    config.diameter,
+                    np.random.default_rng(seeds[layers + 3]),
+                )
+                # Its reading (the last two measurements) is the residual's angle on the sky:
+                # the mirror's surface coefficients that take it out, the wavefront twice them.
+                reconstructor = np.diag(RAD_TO_MAS / (2 * self._mas_per_tip_tilt))
+                selection = slice(-2, None)
+            else:
+                reconstructor = self.tip_tilt_reconstructor()
+                selection = slice(slopes, slopes + 2)
             self.controllers.append(
                 Integrator(
-                    self.tip_tilt_reconstructor(),
+                    reconstructor,
                     config.tip_tilt_gain,
                     config.tip_tilt_delay_frames,
                     self.tip_tilt_surface,
-                    selection=slice(slopes, slopes + 2),
+                    selection=selection,
                 )
             )
-        # One stream each: the layers, the photon noise, the aberrations, the vibrations (spawned
-        # children depend only on their index: adding a stream leaves the others as they were).
-        layers = len(config.layers)
-        seeds = np.random.SeedSequence(config.seed).spawn(layers + 3)
         self.atmosphere = self._make_atmosphere(seeds[:layers])
         segments = (
             pupils.segment_matrix(config, self.pupil_grid)
@@ -314,6 +332,24 @@ class Engine:
         angles_mas = self.vibrations.tip_tilt(time) * RAD_TO_MAS
         return (angles_mas / self._mas_per_tip_tilt) @ self._modes[1:]
 
+    def _tip_tilt_mas(self, opd: np.ndarray) -> np.ndarray:
+        """The tip and tilt of a wavefront [m] as angles on the sky [mas]."""
+        return (self._modes[1:] @ (self._weights * opd)) * self._mas_per_tip_tilt
+
+    def _tip_tilt_substeps(self, error: np.ndarray, now: float) -> None:
+        """The separate tip/tilt loop's own frames between the last WFS frame and this one (its
+        frame at this one's time is read with the WFS's): the vibrations at each of their times,
+        the rest of the wavefront's tip/tilt held at this frame's (it moves little in a frame;
+        the DM has none)."""
+        rate, loop = self.config.tip_tilt_rate, self.controllers[-1]
+        held = self._tip_tilt_mas(error) / RAD_TO_MAS
+        for index in range(1, rate):
+            time = now - (rate - index) / (rate * self.config.frame_rate)
+            mirror = self._tip_tilt_mas(loop.wavefront()) / RAD_TO_MAS
+            angles = held + mirror + (self.vibrations.tip_tilt(time) if self.vibrations else 0)
+            loop.measure(self.centroid.measure(angles, self.photon_noise))
+            loop.advance()
+
     def step(self, timer=_untimed) -> dict:
         """One loop step; returns the telemetry and the science images of the frame."""
         config = self.config
@@ -323,15 +359,21 @@ class Engine:
             self.atmosphere.evolve_until(now)
             # The turbulence as a wavefront error [m]: phase at 1 m wavelength is 2 pi x OPD.
             error = self.atmosphere.phase(1.0) / (2 * np.pi) + self.aberrations.wavefront(now)
+            if self.centroid is not None and config.tip_tilt_rate > 1:
+                self._tip_tilt_substeps(error, now)
             if self.vibrations:
                 error = error + self.vibration_wavefront(now)
         with timer("dm"):
             opd = error + sum(controller.wavefront() for controller in self.controllers)
+        tip_tilt_mas = self._tip_tilt_mas(opd)
         with timer("wfs"):
             image = self.frames(opd[None, :])[0]
             rng = self.noise_rng if self.photon_noise else None
             measurements = self.estimator.slopes_and_means(image, rng)
             slopes = measurements[: self.estimator.measurements]
+            if self.centroid is not None:
+                reading = self.centroid.measure(tip_tilt_mas / RAD_TO_MAS, self.photon_noise)
+                measurements = np.concatenate([measurements, reading])
         with timer("reconstruct"):
             for controller in self.controllers:
                 controller.measure(measurements)
@@ -340,7 +382,6 @@ class Engine:
         with timer("coronagraph"):
             coronagraphic = self.coronagraphic(opd)
         residual = remove_modes(opd, self._modes[:1], self._weights)
-        tip_mas, tilt_mas = (self._modes[1:] @ (self._weights * opd)) * self._mas_per_tip_tilt
         wfe = math.sqrt(float(np.sum(self._weights * residual**2)))
         for controller in self.controllers:
             controller.advance()
@@ -349,8 +390,8 @@ class Engine:
             "strehl": float(np.max(psf)),
             "wfe_nm": wfe * 1e9,
             "slopes_rms": float(np.sqrt(np.mean(slopes**2))),
-            "tip_mas": float(tip_mas),
-            "tilt_mas": float(tilt_mas),
+            "tip_mas": float(tip_tilt_mas[0]),
+            "tilt_mas": float(tip_tilt_mas[1]),
             "slopes": slopes,
             "psf": psf,
             "coronagraph": coronagraphic,
@@ -375,7 +416,7 @@ class Engine:
             "atmosphere": self.atmosphere.state(),
             "aberrations": self.aberrations.state(),
             "noise_rng": self.noise_rng,
-        }
+        } | ({} if self.centroid is None else {"tip_tilt_noise_rng": self.centroid.rng})
 
     def restore(self, state: dict) -> None:
         self.step_index = state["step_index"]
@@ -388,3 +429,5 @@ class Engine:
         self.atmosphere.restore(state["atmosphere"])
         self.aberrations.restore(state["aberrations"])
         self.noise_rng = state["noise_rng"]
+        if self.centroid is not None:
+            self.centroid.rng = state["tip_tilt_noise_rng"]

@@ -1,0 +1,28 @@
+"""The photon noise of the two tip/tilt measurements, per axis, as angles on the sky.
+
+- **The pyramid's mean slopes.** A modulated pyramid reads a tilt theta within its modulation
+  radius alpha = m lambda / D as the slope (2 / pi) arcsin(theta / alpha) in every pupil pixel
+  (Ragazzoni 1996, J. Mod. Opt. 43, 289; Verinaud 2004, Opt. Commun. 233, 27); photon noise gives
+  each pixel's slope a variance 1 / n for its n photons, so the mean over the pupil has 1 / N for
+  all N photons: an angle of RMS (pi / 2) alpha / sqrt(N). Tip/tilt is where this slope-regime
+  response holds (within the modulation radius).
+- **A separate sensor**, the centroid of a diffraction-limited full-aperture image of N photons: a
+  phase difference across the aperture of variance pi^2 / (2 N) (Rousset 1999, in Roddier (ed.),
+  Adaptive Optics in Astronomy, chapter 5), an angle of RMS lambda / (2 sqrt(2 N) D).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def pyramid_tilt_noise(
+    modulation_lambda_d: float, wavelength: float, photons: float, diameter: float
+) -> float:
+    """RMS per axis [rad on the sky] of the pyramid's mean slopes read as a tilt."""
+    return math.pi / 2 * modulation_lambda_d * wavelength / diameter / math.sqrt(photons)
+
+
+def centroid_noise(wavelength: float, photons: float, diameter: float) -> float:
+    """RMS per axis [rad on the sky] of a diffraction-limited centroid of ``photons``."""
+    return wavelength / (2 * math.sqrt(2 * photons) * diameter)
