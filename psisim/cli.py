@@ -415,7 +415,7 @@ def _section(args: argparse.Namespace) -> int:
     from psisim.products.report_section import write_report_section
 
     for folder in args.run_dirs:
-        print(write_report_section(folder))
+        print(write_report_section(folder, args.against))
     return 0
 
 
@@ -641,6 +641,12 @@ def build_parser() -> argparse.ArgumentParser:
         "a run makes it when it completes)",
     )
     section.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="complete run folders")
+    section.add_argument(
+        "--against",
+        metavar="RUN_DIR",
+        help="another complete run whose contrast each run's section is compared with (at 1-3 "
+        "lambda/D: e.g. tip/tilt kept against the paper's runs without it)",
+    )
     section.set_defaults(run=_section)
 
     figures = commands.add_parser(

@@ -270,6 +270,10 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "pyramid_faces",
         "tip_tilt_gain",
         "tip_tilt_delay_frames",
+        "tip_tilt_sensor",
+        "tip_tilt_rate",
+        "tip_tilt_wavelength",
+        "tip_tilt_photons",
         "vibrations",
         "vibration_spectrum",
     )

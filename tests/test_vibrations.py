@@ -2,6 +2,7 @@
 or a separate, faster sensor), the DM leaving tip/tilt to it, and the budget's tip/tilt terms
 against the simulation."""
 
+import json
 import math
 from types import SimpleNamespace
 
@@ -246,3 +247,74 @@ def test_the_budget_takes_vibrations_through_the_tip_tilt_loop():
         ).terms
     }
     assert faster["vibrations"].wfe_nm < 0.3 * looped["vibrations"].wfe_nm  # 4 kHz rejects more
+
+
+@pytest.fixture(scope="module")
+def small_tip_tilt_run(tmp_path_factory):
+    """2 s of a small Keck II in keck-tip-tilt (tip/tilt kept, the 29 Hz line) with the tip/tilt
+    loop, exposures of 1 s."""
+    from psisim.products.run import simulate
+
+    system, _ = _system_and_scenario([*SMALL[:3], "tip_tilt.gain=0.5"])
+    scenario = load_scenario("keck-tip-tilt", ["exposure=1 s"])
+    config = simulation_config(system, scenario, 2.0)
+    folder = tmp_path_factory.mktemp("runs") / "keck-tip-tilt-small"
+    simulate(config, folder, CalibrationStore(tmp_path_factory.mktemp("calibration")))
+    return folder
+
+
+def test_a_run_with_image_motion_shows_its_tip_tilt_and_its_contrast_against_another(
+    small_tip_tilt_run, small_keck_run, tmp_path
+):
+    """The section of a run with vibrations holds the residual tip/tilt spectra (the line marked)
+    and a table of each line's residual against the loop model; with ``--against`` the contrast
+    of both runs and their ratio at 1-3 lambda/D, as the curves give them; the design report
+    lays both tables out."""
+    import shutil
+
+    from psidesign.definitions.system import read_system
+    from psidesign.report.document import build_report
+    from psisim.cli import main
+    from psisim.products.exposures import exposure_contrast, read_run_images, sum_exposures
+
+    run = tmp_path / "run"
+    shutil.copytree(small_tip_tilt_run, run)
+    assert main(["section", str(run), "--against", str(small_keck_run)]) == 0
+    section = json.loads((run / "report" / "section.json").read_text())
+    files = {figure["file"] for figure in section["figures"]}
+    assert {"report/tip_tilt.png", "report/against.png"} <= files
+    tip_tilt, against = section["tables"]
+    line = tip_tilt["columns"]["quantity"][0]
+    assert line.startswith("29 Hz line, 4 mas in")
+    expected = 4 * math.sqrt(control_loop.rejection(29.0, 1000.0, 0.5, 1))
+    assert tip_tilt["columns"]["budget"][0] == f"{expected:.3f} mas"
+    curves = [
+        exposure_contrast(images, sum_exposures(images))
+        for images in (read_run_images(run), read_run_images(small_keck_run))
+    ]
+    separations = [float(s) for s in against["columns"]["separation (lambda/D)"]]
+    assert separations[0] == 1 and separations[-1] == 3
+    ratios = [float(r) for r in against["columns"]["ratio"]]
+    assert ratios == pytest.approx(
+        [curves[0].at(s) / curves[1].at(s) for s in separations], abs=0.01
+    )
+    assert section["against"]["config_hash"] == read_run_images(small_keck_run).config.config_hash
+    raw, source = read_system("keck2")
+    html = build_report(raw, source, [run], command="psidesign report --run x")
+    assert tip_tilt["title"] in html and against["title"] in html
+
+
+def test_a_section_against_a_folder_that_is_not_a_run_is_refused(
+    small_tip_tilt_run, tmp_path, capsys
+):
+    import shutil
+
+    from psisim.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(small_tip_tilt_run, run)
+    before = (run / "report" / "section.json").read_bytes()
+    assert main(["section", str(run), "--against", str(tmp_path / "nothing")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "nothing" in error
+    assert (run / "report" / "section.json").read_bytes() == before

@@ -109,6 +109,7 @@ class RunSection:
     role: str  # "run of <system>" or "validation run (<system>)"
     summary: HtmlTable
     contrast: HtmlTable | None  # None: the run makes no exposure (its warnings say why)
+    tables: list[HtmlTable]  # beyond the summary and the contrast (tip/tilt, a comparison)
     images: list[Image]
     warnings: list[str]
     config_hash: str
@@ -186,6 +187,7 @@ def read_run_section(folder, system: System) -> RunSection:
         else f"run of {section['system']}",
         summary=_html_table(section["summary"]),
         contrast=None if section["contrast"] is None else _html_table(section["contrast"]),
+        tables=[_html_table(table) for table in section.get("tables", [])],
         images=images,
         warnings=section["warnings"],
         config_hash=section["config_hash"],

@@ -2,10 +2,13 @@
 the loop of a step, and the state a checkpoint keeps.
 
 Every 1 ms step (paper section 3.1): advance the turbulence; form the residual wavefront
-(turbulence + non-atmospheric errors - DM) at the WFS wavelength; take a modulated-pyramid frame
-with photon noise; compute the slopes (the sensor's estimator); let each controller of
-``Engine.controllers`` take them (`psisim.control.controllers`: the paper's integrator on the DM,
-A(t+1) = A(t) - g RM s(t), the command acting ``delay_frames`` frames later); and at the science
+(turbulence + non-atmospheric errors + vibrations - the mirrors) at the WFS wavelength; take a
+modulated-pyramid frame with photon noise; compute the slopes (the sensor's estimator) and their
+means; let each controller of ``Engine.controllers`` take them (`psisim.control.controllers`: the
+paper's integrator on the DM, A(t+1) = A(t) - g RM s(t), the command acting ``delay_frames``
+frames later; with a ``[tip_tilt]`` loop, an integrator on a tip/tilt mirror reading the slopes'
+means or a separate centroid sensor, which runs its own faster frames in between, and the DM's
+reconstructor then leaves tip/tilt to it); and at the science
 wavelength take the non-coronagraphic PSF (whose peak is the Strehl ratio) and the coronagraphic
 image. Engines differ only in how they compute the DM surface, the WFS frames and the science
 images (`surface`, `frames`, `psf`, `coronagraphic`). A step can be timed stage by stage with a

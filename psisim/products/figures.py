@@ -6,7 +6,9 @@
 - ``contrast.png``: the median of the per-exposure contrast curves with their 16-84% spread
   (Figure 6), and beside it, on its own axes, the error budget's analytic mean halo;
 - ``contrast_comparison.png``: several runs' median curves, divided by the first run's value at
-  2 lambda/D (Figure 7: PSI-Red with and without the Keck-like segment pistons).
+  2 lambda/D (Figure 7: PSI-Red with and without the Keck-like segment pistons);
+- ``tip_tilt.png``: the power spectra of the residual tip and tilt on the sky, the vibration
+  lines marked (beyond the paper, whose turbulence has no tip/tilt).
 """
 
 from __future__ import annotations
@@ -173,3 +175,52 @@ def _arcsec_axis(axis, curve: MedianContrast) -> None:
         "top", functions=(lambda s: s * per_lambda_d, lambda a: a / per_lambda_d)
     )
     top.set_xlabel("separation [arcsec]")
+
+
+def tip_tilt_spectra(run_folder) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """One-sided PSDs [mas^2/Hz] of the residual tip and tilt of a run's telemetry (Welch,
+    Hann windows of 4096 frames or the whole run, half overlapping): (frequency [Hz], tip,
+    tilt), or None when the run kept no tip/tilt (made before the columns)."""
+    from scipy.signal import welch
+
+    table = read_telemetry(run_folder)
+    if "tip_mas" not in table.colnames:
+        return None
+    tip, tilt = (np.asarray(table[c], float) for c in ("tip_mas", "tilt_mas"))
+    known = np.isfinite(tip) & np.isfinite(tilt)
+    if known.sum() < 16:
+        return None
+    time = np.asarray(table["time_s"], float)
+    rate = 1 / np.median(np.diff(time))
+    segment = min(4096, int(known.sum()))
+    frequency, tip_psd = welch(tip[known], fs=rate, nperseg=segment)
+    _, tilt_psd = welch(tilt[known], fs=rate, nperseg=segment)
+    return frequency, tip_psd, tilt_psd
+
+
+def plot_tip_tilt(spectra, path, title: str = "", lines=()) -> Path:
+    """The residual tip/tilt spectra of `tip_tilt_spectra`, with ``lines`` = (frequency [Hz],
+    label) marked."""
+    plt = pyplot()
+    frequency, tip, tilt = spectra
+    figure, axis = plt.subplots(figsize=(8, 4.5), layout="constrained")
+    shown = frequency > 0
+    axis.loglog(frequency[shown], tip[shown], lw=0.8, label="residual tip")
+    axis.loglog(frequency[shown], tilt[shown], lw=0.8, label="residual tilt")
+    for line_frequency, label in lines:
+        axis.axvline(line_frequency, color="black", ls=":", lw=1)
+        axis.annotate(
+            label,
+            (line_frequency, 0.97),
+            xycoords=("data", "axes fraction"),
+            rotation=90,
+            va="top",
+            ha="right",
+            fontsize=8,
+        )
+    axis.set_xlabel("frequency [Hz]")
+    axis.set_ylabel("PSD [mas^2 / Hz] on the sky")
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend(fontsize=8)
+    figure.suptitle(title, fontsize=10)
+    return save_png(figure, path)

@@ -6,7 +6,9 @@ error budget of the definition it ran (the one its record keeps), the warnings a
 the versions the run was made with. `write_report_section` makes it when a run completes
 (`psisim.products.run.Run.finish`), and ``psisim section RUN_DIR`` for runs made before.
 
-Tables are ``{"title", "columns": {name: [text, ...]}, "numeric": [name, ...]}``, all text.
+Tables are ``{"title", "columns": {name: [text, ...]}, "numeric": [name, ...]}``, all text;
+``tables`` holds those beyond the summary and the contrast (tip/tilt, a comparison with another
+run), absent from sections made before them.
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ from psidesign.files import write_atomically, written_together
 SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 2
 #: Separations (lambda/D) at which the run's and the budget's contrasts are tabulated.
 CONTRAST_TABLE_SEPARATIONS = (2, 3, 5, 10)
+#: Separations (lambda/D) at which a run is compared with another (``psisim section --against``):
+#: where tip/tilt shows (paper section 3.2).
+AGAINST_SEPARATIONS = (1, 1.5, 2, 2.5, 3)
 
 
 def section_path(run_folder) -> Path:
@@ -108,9 +113,119 @@ def _contrast_table(curve, budget) -> dict:
     )
 
 
-def report_section(images, folder: Path) -> dict:
+def _keeps_tip_tilt(config) -> bool:
+    """Whether the run has image motion for a tip/tilt part to show."""
+    vibrating = bool(config.vibrations or config.vibration_spectrum)
+    return config.tip_tilt_gain > 0 or vibrating or not config.tip_tilt_removed
+
+
+def _tip_tilt_part(images, budget, path: Path, label: str):
+    """The residual tip/tilt spectra with the vibration lines marked, as a (caption, path), and a
+    table of the simulated residual against the budget's tip/tilt terms and, line by line, what
+    the tip/tilt loop's rejection leaves (`psidesign.budget.vibrations`); (None, None) when the
+    run has no image motion or kept no tip/tilt telemetry."""
+    from psidesign.budget import control_loop, vibrations
+    from psisim.products.figures import plot_tip_tilt, tip_tilt_spectra
+
+    config = images.config
+    spectra = tip_tilt_spectra(images.folder) if _keeps_tip_tilt(config) else None
+    if spectra is None:
+        return None, None
+    frequency, tip_psd, tilt_psd = spectra
+    resolution = frequency[1] - frequency[0]
+    rate = config.frame_rate * config.tip_tilt_rate
+    if config.tip_tilt_gain > 0:
+
+        def rejection(f):
+            return control_loop.rejection(
+                f, rate, config.tip_tilt_gain, config.tip_tilt_delay_frames
+            )
+
+    else:
+        rejection = np.ones_like
+    rad_to_mas = 180 / np.pi * 3600e3
+    quantity, simulated, budgeted, marks = [], [], [], []
+    for line_frequency, rms, _, damping in config.vibrations:
+        rms_mas = rms * rad_to_mas
+        left = vibrations.residual_variance(
+            rms_mas, line_frequency, damping, config.frame_rate / 2, rejection
+        )
+        half_width = max(4 * resolution, 5 * damping * line_frequency)
+        band = np.abs(frequency - line_frequency) <= half_width
+        measured = np.trapezoid((tip_psd + tilt_psd)[band], frequency[band])
+        quantity.append(
+            f"{line_frequency:g} Hz line, {rms_mas:.3g} mas in: left within +/- {half_width:.2g} Hz"
+        )
+        simulated.append(f"{np.sqrt(measured):.3f} mas")
+        budgeted.append(f"{np.sqrt(left):.3f} mas")
+        marks.append((line_frequency, f"{line_frequency:g} Hz: {rms_mas:.3g} mas in"))
+    terms = [t for t in budget.terms if t.name in ("tip/tilt", "vibrations", "tip/tilt noise")]
+    budget_nm = float(np.sqrt(sum(t.wfe_nm**2 for t in terms)))
+    total = images.record.get("tip_tilt_residual_mas", {}).get("total")
+    if total is None:
+        total = float(np.sqrt(np.trapezoid(tip_psd + tilt_psd, frequency)))
+    # A tilt theta across the pupil is the plane theta x, of RMS theta D / 4.
+    simulated_nm = total / rad_to_mas * config.diameter / 4 * 1e9
+    quantity += ["residual tip/tilt, both axes"] + [f"budget: {t.name}" for t in terms]
+    simulated += [f"{total:.3f} mas = {simulated_nm:.1f} nm"] + ["" for _ in terms]
+    budgeted += [f"{budget_nm:.1f} nm"] + [f"{t.wfe_nm:.1f} nm" for t in terms]
+    loop = (
+        f"tip/tilt loop g = {config.tip_tilt_gain:g}, {config.tip_tilt_delay_frames} frame delay "
+        f"at {rate:g} Hz ({config.tip_tilt_sensor} sensor)"
+        if config.tip_tilt_gain > 0
+        else "no tip/tilt loop"
+    )
+    figure = (
+        f"Power spectra of the residual tip and tilt on the sky ({loop}); vibration lines dotted",
+        plot_tip_tilt(spectra, path, label, marks),
+    )
+    table = _table(
+        f"Tip/tilt: simulated against the budget ({loop})",
+        {"quantity": quantity, "simulated": simulated, "budget": budgeted},
+        ("simulated", "budget"),
+    )
+    return figure, table
+
+
+def _against_part(curve, name: str, against, path: Path, label: str):
+    """The run's median contrast beside another run's (``psisim section --against``), as a
+    (caption, path), and their ratio at `AGAINST_SEPARATIONS`."""
+    from psisim.products.exposures import exposure_contrast, read_run_images, sum_exposures
+    from psisim.products.figures import exposures_label, plot_contrast
+
+    reference = read_run_images(against)
+    other = exposure_contrast(reference, sum_exposures(reference))
+    other_name = reference.folder.name
+    other_label = f"{reference.config.system} in {reference.config.scenario}"
+    figure = (
+        f"Median 5-sigma (student-t) raw contrast against {other_name} ({other_label}, config "
+        f"{reference.config.config_hash})",
+        plot_contrast({name: curve, other_name: other}, path, f"{label} against {other_label}"),
+    )
+    high = min(curve.separation_lambda_d[-1], other.separation_lambda_d[-1])
+    shown = [s for s in AGAINST_SEPARATIONS if s <= high]
+    table = _table(
+        f"Contrast against {other_name}: {exposures_label(curve)} against {exposures_label(other)}",
+        {
+            "separation (lambda/D)": [f"{s:g}" for s in shown],
+            name: [f"{curve.at(s):.3e}" for s in shown],
+            other_name: [f"{other.at(s):.3e}" for s in shown],
+            "ratio": [f"{curve.at(s) / other.at(s):.2f}" for s in shown],
+        },
+        (name, other_name, "ratio"),
+    )
+    return (
+        figure,
+        table,
+        {"folder": str(reference.folder), "config_hash": reference.config.config_hash},
+    )
+
+
+def report_section(images, folder: Path, against=None) -> dict:
     """The section of a run (`psisim.products.exposures.RunImages`), its figures drawn into
-    ``folder``: telemetry, snapshot and contrast against the run's own error budget."""
+    ``folder``: telemetry, snapshot and contrast against the run's own error budget, its
+    tip/tilt when it has image motion, and with ``against`` (another complete run's folder) its
+    contrast beside that run's."""
     from psidesign.budget.error_budget import compute_budget, marechal_strehl
     from psisim.products.exposures import exposure_contrast, sum_exposures
     from psisim.products.figures import plot_snapshot, plot_telemetry
@@ -144,10 +259,22 @@ def report_section(images, folder: Path) -> dict:
             plot_snapshot(images.folder, folder / "snapshot.png", label),
         ),
     ]
-    contrast = None
+    contrast, tables, compared = None, [], None
     if curve is not None:
         figures.append(_contrast_figure(images, curve, budget, folder / "contrast.png", label))
         contrast = _contrast_table(curve, budget)
+    tip_tilt_figure, tip_tilt_table = _tip_tilt_part(images, budget, folder / "tip_tilt.png", label)
+    if tip_tilt_figure is not None:
+        figures.append(tip_tilt_figure)
+        tables.append(tip_tilt_table)
+    if against is not None:
+        if curve is None:
+            raise DesignError(f"{images.folder}: no contrast curve to compare with {against}")
+        figure, table, compared = _against_part(
+            curve, images.folder.name, against, folder / "against.png", label
+        )
+        figures.append(figure)
+        tables.append(table)
     means = telemetry_means(images.folder)
     summary = _table(
         "Run",
@@ -187,6 +314,8 @@ def report_section(images, folder: Path) -> dict:
         "software": record.get("software", {}),
         "summary": summary,
         "contrast": contrast,
+        "tables": tables,
+        "against": compared,
         "figures": [
             {"caption": caption, "file": f"{SECTION_FOLDER}/{Path(path).name}"}
             for caption, path in figures
@@ -195,13 +324,14 @@ def report_section(images, folder: Path) -> dict:
     }
 
 
-def write_report_section(run_folder) -> Path:
-    """Make (or remake) a complete run's report section; returns the section file."""
+def write_report_section(run_folder, against=None) -> Path:
+    """Make (or remake) a complete run's report section, with ``against`` another complete run
+    to compare its contrast with; returns the section file."""
     from psisim.products.exposures import read_run_images
 
     images = read_run_images(run_folder)
     path = section_path(images.folder)
     with written_together(path.parent) as drawn:  # a file failing to read part-way loses nothing
-        section = report_section(images, drawn)
+        section = report_section(images, drawn, against)
     write_atomically(path, lambda tmp: tmp.write_text(json.dumps(section, indent=1) + "\n"))
     return path
