@@ -77,7 +77,7 @@ def test_kept_contrast_reads_back_exactly(keck_run, kept):
 @pytest.mark.slow
 def test_a_run_compared_with_itself_has_ratio_one(kept):
     comparisons = json.loads((kept / "comparisons.json").read_text())
-    assert set(comparisons["first/second"]) == {"2", "3", "5", "10"}
+    assert set(comparisons["first/second"]) == {"1", "1.5", "2", "3", "5", "10"}
     assert all(
         ratio == pytest.approx(1.0, abs=1e-12) for ratio in comparisons["first/second"].values()
     )
@@ -138,3 +138,16 @@ def test_the_kept_psi_red_report_shows_every_kept_run():
         record = json.loads((REPOSITORY_RESULTS / run["name"] / "run.json").read_text())
         assert f"config {record['config_hash']}" in text, run["name"]
     assert text.count('<section id="run-') == len(runs)
+
+
+def test_a_comparison_says_what_differs_between_its_runs():
+    from psisim.products.results import _what_is_compared
+
+    paper = {"segment_piston_rms": 0.0, "tip_tilt_removed": True, "duration": 594.0, "seed": 1}
+    pistons = paper | {"segment_piston_rms": 120e-9, "duration": 30.0}
+    moving = paper | {"tip_tilt_removed": False, "vibrations": [[29.0, 2e-8, 0.0, 0.0]]}
+    assert _what_is_compared(pistons, paper)[0] == "contrast with / without the pistons"
+    statement, published = _what_is_compared(moving, paper)
+    assert statement == "contrast with / without image motion (tip_tilt_removed, vibrations)"
+    assert "tip/tilt" in published
+    assert "the same configuration" in _what_is_compared(paper, paper | {"seed": 2})[0]

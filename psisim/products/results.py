@@ -14,8 +14,9 @@ For each run, ``RESULTS/NAME/``:
 
 A comparison (``--compare REFERENCE,OTHER``, the PSI-Red pair with the Keck-like pistons as the
 reference, as the paper normalises Fig. 7) adds ``REFERENCE_vs_OTHER.png`` (both curves divided
-by the reference's at 2 lambda/D) and the ratio of the curves at 2, 3, 5 and 10 lambda/D in
-``comparisons.json``. ``README.md`` is then written from everything in the folder
+by the reference's at 2 lambda/D) and the ratio of the curves at `COMPARISON_SEPARATIONS` in
+``comparisons.json``; the README names what the comparison is from the configuration keys in
+which the two runs differ. ``README.md`` is then written from everything in the folder
 (`summary_table`): the paper's statements beside ours.
 """
 
@@ -38,8 +39,16 @@ from psidesign.errors import DesignError
 PUBLISHED_KECK_WFE_NM = 230.0
 #: Section 3.3, Fig. 7: with the Keck-like pistons "the contrast suffers by a factor of a few".
 PUBLISHED_PISTON_FACTOR = "a factor of a few"
-#: Separations [lambda/D] at which the comparisons are read.
-COMPARISON_SEPARATIONS = (2.0, 3.0, 5.0, 10.0)
+#: Section 3.2, Fig. 6: the on-sky and simulated Keck curves "deviate at small separations due to
+#: the tip/tilt errors that are not captured in our simulation".
+PUBLISHED_TIP_TILT = "on-sky worse than simulated at small separations, from tip/tilt (Fig. 6)"
+#: Separations [lambda/D] at which the comparisons are read (1-1.5: where tip/tilt shows).
+COMPARISON_SEPARATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)
+#: Configuration keys that say how a run was made, not what it simulates: a comparison is
+#: described by the others that differ.
+_NOT_PHYSICS = {"system", "scenario", "duration", "seed", "checkpoint_interval", "exposure"}
+_PISTON_KEYS = {"segment_piston_rms", "segment_piston_refresh"}
+_TIP_TILT_KEYS = {"tip_tilt_removed", "vibrations", "vibration_spectrum"}
 #: Where Fig. 7 is normalised [lambda/D] (the paper's 2 lambda/D).
 NORMALISE_AT = 2.0
 
@@ -168,6 +177,8 @@ def current_config_hash(record: dict) -> str | None:
 def kept_runs(results) -> list[dict]:
     """What the README's tables say of each kept run, read back from its files (sorted by
     name)."""
+    from psisim.config import config_from_dict
+
     rows = []
     for record_path in sorted(Path(results).glob(f"*/{RECORD}")):
         folder = record_path.parent
@@ -179,6 +190,8 @@ def kept_runs(results) -> list[dict]:
         rows.append(
             {
                 "name": folder.name,
+                # With the defaults of fields added since the run (`config_from_dict`).
+                "config": config_from_dict(record["config"]).to_dict(),
                 "system": record["config"]["system"],
                 "scenario": record["config"]["scenario"],
                 "duration_s": record["config"]["duration"],
@@ -195,6 +208,24 @@ def kept_runs(results) -> list[dict]:
             }
         )
     return rows
+
+
+def _what_is_compared(first: dict | None, second: dict | None) -> tuple[str, str]:
+    """The statement a comparison of two kept runs makes, from the configuration keys in which
+    they differ, and what the paper says of it."""
+    if first is None or second is None:
+        return "contrast ratio (a run no longer kept)", "not given"
+    differ = {
+        key
+        for key in set(first) | set(second)
+        if key not in _NOT_PHYSICS and first.get(key) != second.get(key)
+    }
+    if differ and differ <= _PISTON_KEYS:
+        return "contrast with / without the pistons", f"{PUBLISHED_PISTON_FACTOR} (Fig. 7)"
+    if differ & _TIP_TILT_KEYS:
+        kept = ", ".join(sorted(differ))
+        return f"contrast with / without image motion ({kept})", PUBLISHED_TIP_TILT
+    return f"contrast ratio ({', '.join(sorted(differ)) or 'the same configuration'})", "not given"
 
 
 def summary_table(results) -> str:
@@ -219,12 +250,12 @@ def summary_table(results) -> str:
             f"| mean Strehl at {run['science_wavelength_um']:.2f} um | not given | "
             f"{run['mean_strehl']:.3f} | {run['name']} |"
         )
+    configs = {run["name"]: run["config"] for run in runs}
     for pair, ratios in comparisons.items():
         shown = ", ".join(f"{ratio:.2f} at {s} lambda/D" for s, ratio in ratios.items())
-        lines.append(
-            f"| contrast with / without the pistons | {PUBLISHED_PISTON_FACTOR} (Fig. 7) | "
-            f"{shown} | {pair} |"
-        )
+        reference, other = pair.split("/")
+        statement, published = _what_is_compared(configs.get(reference), configs.get(other))
+        lines.append(f"| {statement} | {published} | {shown} | {pair} |")
     lines.append("| Keck II on-sky contrast curve | Fig. 6 | not available to us: not drawn | |")
     lines += [
         "",
