@@ -45,15 +45,33 @@ def test_fitting_by_hand(psi_red):
 
 
 def test_servo_lag_by_hand(psi_red):
-    r0 = psi_red.r0_500nm_m
-    greenwood = 0.427 * 10 / r0
-    a = 0.6  # 1 - gain
-    bandwidth = math.acos((a * a - 3) / (2 * a - 4)) * 1000 / (2 * math.pi)
-    expected = math.sqrt((greenwood / bandwidth) ** (5 / 3)) * NM_PER_RAD_500
-    assert _terms(psi_red)["servo-lag"] == pytest.approx(expected, rel=1e-9)
+    """Issue 19: the servo-lag term is the turbulence inside the DM's band through the
+    integrator's exact rejection, integrated here by quadrature over the square band (wind along
+    x at 10 m/s): 22 nm, against Greenwood's (f_G/f_3dB)^(5/3), 36 nm, which counts the spatial
+    frequencies beyond the cut-off that the fitting term holds."""
+    from scipy import integrate
+
+    r0, fc, gain, rate = psi_red.r0_500nm_m, 1 / (2 * 0.25), 0.4, 1000.0
+
+    def integrand(fy, fx):
+        omega = 2 * math.pi * fx * 10 / rate
+        left = (2 - 2 * math.cos(omega)) / (1 + (1 - gain) ** 2 - 2 * (1 - gain) * math.cos(omega))
+        return 0.022896 * r0 ** (-5 / 3) * (fx**2 + fy**2 + 80.0**-2) ** (-11 / 6) * left
+
+    variance, _ = integrate.dblquad(integrand, -fc, fc, -fc, fc, epsabs=1e-9)
+    expected = math.sqrt(variance) * NM_PER_RAD_500
+    assert _terms(psi_red)["servo-lag"] == pytest.approx(expected, rel=0.05)
+    assert expected == pytest.approx(22.2, rel=0.05)
+    a = 1 - gain  # Greenwood's, stated beside it: f_3dB of the integrator in closed form
+    bandwidth = math.acos((a * a - 3) / (2 * a - 4)) * rate / (2 * math.pi)
+    greenwood = math.sqrt((0.427 * 10 / r0 / bandwidth) ** (5 / 3)) * NM_PER_RAD_500
+    formula = next(t for t in psi_red.terms if t.name == "servo-lag").formula
+    assert f"would say {greenwood:.1f} nm" in formula and greenwood > 1.5 * expected
 
 
 def test_photon_noise_by_hand(psi_red):
+    """Issue 19: the pyramid's phase sensitivity (2/pi) f D / m saturates at 1 above
+    f_s = (pi/2) m / D, so the noise is the slope sensor's below f_s and flat above it."""
     # H = 5 through pi 15^2 m^2, throughput 0.5, 1 ms; one sub-aperture of (30/156 m)^2.
     band = PHOTOMETRIC_BANDS["H"]
     area = math.pi * 15**2
@@ -61,13 +79,15 @@ def test_photon_noise_by_hand(psi_red):
     per_subaperture = photons * (30 / 156) ** 2 / area
     assert psi_red.photons_per_subaperture == pytest.approx(per_subaperture, rel=1e-9)
     sigma_g = math.pi**2 * 5 / (30 * math.sqrt(per_subaperture))
-    # Integral of 1/f^2 over the square band |fx|,|fy| < fc outside the disk |f| < 1/D:
-    # 2 pi ln(fc D) + 8 (pi ln 2 / 4 - G / 2), G the Catalan constant.
-    fc = 1 / (2 * 0.25)
-    integral = 2 * math.pi * math.log(fc * 30) + 8 * (math.pi * math.log(2) / 4 - CATALAN / 2)
+    # Integral of 1/min(f, f_s)^2 over the square band |fx|,|fy| < fc outside the disk |f| < 1/D,
+    # f_s = (pi/2) 5 / 30 inside the band: 2 pi ln(f_s D) within the disk of radius f_s, and the
+    # rest of the square's area over f_s^2.
+    fc, f_s = 1 / (2 * 0.25), math.pi / 2 * 5 / 30
+    integral = 2 * math.pi * math.log(f_s * 30) + ((2 * fc) ** 2 - math.pi * f_s**2) / f_s**2
     variance = 0.25 * sigma_g**2 * (30 / 156) ** 2 / (4 * math.pi**2) * integral  # rad^2 at H
     expected = math.sqrt(variance) * 1650 / (2 * math.pi)
     assert _terms(psi_red)["WFS photon noise"] == pytest.approx(expected, rel=0.03)
+    assert expected == pytest.approx(4.4, abs=0.3)  # the slope regime's alone said 1.5
 
 
 def test_static_terms_add_in_quadrature():
@@ -98,13 +118,19 @@ def test_fitting_scales_as_pitch_to_the_five_sixths():
     assert coarse["DM fitting"] / _terms(_budget())["DM fitting"] == pytest.approx(2 ** (5 / 6))
 
 
-def test_servo_lag_grows_with_wind_as_v_to_the_five_sixths():
+def test_servo_lag_grows_as_the_wind_while_the_band_is_slow_for_the_loop():
+    """Under frozen flow the corrected band reaches only v / (2d): while that is well below the
+    loop's bandwidth, |E|^2 ~ (2 pi f / (g F))^2 and the servo-lag error grows as v (Greenwood's
+    formula, counting all frequencies, would say v^(5/6)), and falls as 1 / F."""
     values = [
         _terms(_budget("psi-red", [f"scenario.atmosphere.wind_speed={v} m/s"]))["servo-lag"]
-        for v in (5, 10, 20)
+        for v in (1, 2)
     ]
-    assert values == sorted(values)
-    assert values[2] / values[1] == pytest.approx(2 ** (5 / 6))
+    assert values[1] / values[0] == pytest.approx(2, rel=0.02)
+    faster = _terms(
+        _budget("psi-red", ["scenario.atmosphere.wind_speed=1 m/s", "loop.frame_rate=2 kHz"])
+    )
+    assert values[0] / faster["servo-lag"] == pytest.approx(2, rel=0.02)
 
 
 def test_noise_falls_as_the_square_root_of_the_flux():

@@ -149,3 +149,26 @@ def test_tilt_left_by_a_loop_is_between_none_and_all():
 
     assert left(1e-5) == pytest.approx(both_axes, rel=0.1)  # a loop of ~0.002 Hz: almost all
     assert left(0.6) < left(0.3) < left(0.1) < 0.01 * both_axes
+
+
+def test_an_ideal_square_band_mirror_leaves_kappa_0_23():
+    """Issue 19: the fitting error's lower bound, the Kolmogorov spectrum outside the square band
+    |fx|, |fy| < 1/(2d), by Cartesian quadrature between that square and one 30 times larger,
+    the rest from self-similarity (outside a square of side s the variance scales as s^(-5/3)),
+    against the closed radial form of `square_band_residual_variance`."""
+    from scipy import integrate
+
+    r0, d = 0.2, 0.25
+    cutoff, outer = 1 / (2 * d), 30 / (2 * d)
+
+    def psd(fy, fx):
+        return turbulence.PHASE_PSD_COEFFICIENT * r0 ** (-5 / 3) * (fx**2 + fy**2) ** (-11 / 6)
+
+    # Between the squares, by symmetry: 8 x the wedge 0 < fy < fx, cutoff < fx < outer.
+    wedge, _ = integrate.dblquad(psd, cutoff, outer, 0, lambda fx: fx, epsabs=1e-12)
+    kolmogorov = 8 * wedge / (1 - 30 ** (-5 / 3))
+    closed = turbulence.square_band_residual_variance(r0, math.inf, cutoff)
+    assert closed == pytest.approx(kolmogorov, rel=1e-4)
+    assert closed / (d / r0) ** (5 / 3) == pytest.approx(0.231, abs=0.001)
+    # A finite outer scale lowers it, by little at a DM's cut-off.
+    assert turbulence.square_band_residual_variance(r0, 80.0, cutoff) < closed

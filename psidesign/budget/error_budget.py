@@ -4,17 +4,24 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
 
 - **fitting**: kappa (d / r0)^(5/3) rad^2 at 500 nm, with d = D / N the projected actuator pitch
   and kappa = 0.28 for Gaussian influence functions (Hudgin 1977, JOSA 67, 393); scales as
-  d^(5/6) in nm.
-- **servo-lag**: (f_G / f_3dB)^(5/3) (Greenwood 1977, JOSA 67, 390; Hardy 1998 section 9.5), with
-  f_G = 0.427 v / r0 and f_3dB the -3 dB rejection bandwidth of the integrator with its gain,
-  frame rate and delay (`psidesign.budget.control_loop`).
+  d^(5/6) in nm. The ideal mirror that corrects the square band exactly (the von Karman spectrum
+  outside it, `turbulence.square_band_residual_variance`, kappa = 0.231 for Kolmogorov) is
+  stated beside it as the lower bound.
+- **servo-lag**: the turbulence inside the DM's band through the integrator's rejection,
+  W(f) |E(f . v)|^2 under frozen flow, integrated (`psidesign.budget.residual_psd.servo_psd`): the
+  corrected band only reaches temporal frequencies v / (2 d), far below the loop's bandwidth, so
+  the error grows as v / F. Greenwood's (f_G / f_3dB)^(5/3) (Greenwood 1977, JOSA 67, 390; Hardy
+  1998 section 9.5), f_G = 0.427 v / r0, which counts the spatial frequencies beyond the DM's
+  cut-off that the fitting term holds, is stated beside it (f_3dB from
+  `psidesign.budget.control_loop`).
 - **aliasing** and **photon noise**: the integrals over the controlled band of the Fourier model
-  of `psidesign.budget.residual_psd`. The noise of a modulated pyramid is that of a slope sensor:
-  its geometric response to a tilt theta is (2/pi) arcsin(theta / alpha) for a modulation radius
-  alpha (Ragazzoni 1996, J. Mod. Opt. 43, 289; Verinaud 2004, Opt. Commun. 233, 27), so the gradient
-  noise per sub-aperture is sigma_g = (2 pi / lambda) (pi alpha / 2) / sqrt(N_sub)
-  = pi^2 m / (D sqrt(N_sub)) for alpha = m lambda / D. This is the slope-regime (conservative)
-  sensitivity; above the modulation radius a pyramid is more sensitive.
+  of `psidesign.budget.residual_psd`. The noise of a modulated pyramid is that of a slope sensor
+  at low spatial frequencies: its geometric response to a tilt theta is (2/pi) arcsin(theta /
+  alpha) for a modulation radius alpha (Ragazzoni 1996, J. Mod. Opt. 43, 289; Verinaud 2004, Opt.
+  Commun. 233, 27), so the gradient noise per sub-aperture is sigma_g = (2 pi / lambda) (pi alpha
+  / 2) / sqrt(N_sub) = pi^2 m / (D sqrt(N_sub)) for alpha = m lambda / D; above
+  f_s = (pi / 2) m / D its phase sensitivity has reached 1 and stays there (the slope sensor's
+  model would be optimistic there).
 - **segment piston** and **power-law phase screen**: static errors, what remains after the DM's
   best fit (`psidesign.budget.static_aberrations`: the part of their spectrum outside the DM's
   band, since an integrator removes a static error inside it). Segment pistons are given as a
@@ -320,6 +327,7 @@ def compute_budget(
         delay_frames=loop.delay_frames,
         slope_noise=slope_noise,
         wfs_wavelength=wfs.wavelength.to_value(u.m),
+        modulation_radius_lambda_d=modulation,
         segment_piston=piston_nm,
         segment_area=segment_area,
     )
@@ -330,19 +338,29 @@ def compute_budget(
     noise_gain = control_loop.noise_gain(frame_rate, loop.gain, loop.delay_frames)
     aliasing = residual_psd.aliasing_psd(grid, model)
     noise = residual_psd.noise_psd(grid, model)
+    ideal_fitting = _nm(
+        turbulence.square_band_residual_variance(r0, model.outer_scale, model.cutoff)
+    )
+    greenwood_nm = _nm((greenwood / bandwidth) ** (5 / 3))
+    corrected_band = model.cutoff * max(math.hypot(vx, vy) for _, vx, vy in layers)
     terms = [
         Term(
             "DM fitting",
             _nm(budget.fitting_coefficient * (pitch / r0) ** (5 / 3)),
             f"kappa (d/r0)^(5/3) at 500 nm; kappa = {budget.fitting_coefficient:g} (Gaussian "
-            f"influence functions), d = D/N = {pitch:.3f} m, r0 = {r0:.3f} m",
+            f"influence functions), d = D/N = {pitch:.3f} m, r0 = {r0:.3f} m; an ideal mirror "
+            f"correcting the square band exactly leaves {ideal_fitting:.1f} nm (the von Karman "
+            f"spectrum outside it, L0 = {model.outer_scale:g} m): the lower bound",
         ),
         Term(
             "servo-lag",
-            _nm((greenwood / bandwidth) ** (5 / 3)),
-            f"(f_G/f_3dB)^(5/3); f_G = 0.427 v/r0 = {greenwood:.1f} Hz (v = {wind:g} m/s), "
-            f"f_3dB = {bandwidth:.1f} Hz (integrator, g = {loop.gain:g}, "
-            f"{loop.delay_frames} frame delay, {frame_rate:g} Hz)",
+            math.sqrt(grid.integrate(residual_psd.servo_psd(grid, model))),
+            f"the turbulence inside the DM's band through the loop's rejection |E(f.v)|^2 "
+            f"(frozen flow: temporal frequencies up to v/(2d) = {corrected_band:.1f} Hz; "
+            f"integrator, g = {loop.gain:g}, {loop.delay_frames} frame delay, {frame_rate:g} Hz, "
+            f"f_3dB = {bandwidth:.1f} Hz); Greenwood's (f_G/f_3dB)^(5/3) with f_G = 0.427 v/r0 "
+            f"= {greenwood:.1f} Hz would say {greenwood_nm:.1f} nm, counting the frequencies "
+            "beyond the DM's cut-off that the fitting term holds",
         ),
         Term(
             "WFS aliasing",
@@ -354,8 +372,10 @@ def compute_budget(
         Term(
             "WFS photon noise",
             math.sqrt(grid.integrate(noise)),
-            f"sigma_g^2 d_s^2 / (4 pi^2 f^2) over the controlled band x noise gain "
-            f"{noise_gain:.3f}; sigma_g = pi^2 m / (D sqrt(N_sub)), m = {modulation:g} lambda/D, "
+            f"sigma_g^2 d_s^2 / (4 pi^2 min(f, f_s)^2) over the controlled band x noise gain "
+            f"{noise_gain:.3f}, the pyramid's response saturating above f_s = (pi/2) m/D = "
+            f"{residual_psd.saturation_frequency(model):.3f} /m; "
+            f"sigma_g = pi^2 m / (D sqrt(N_sub)), m = {modulation:g} lambda/D, "
             f"N_sub = {photons_per_subaperture:.4g} photons per sub-aperture and frame "
             f"({wfs.band} = {magnitude:g}, throughput {wfs.throughput:g})",
         ),

@@ -10,8 +10,11 @@ here for one layer (the spectra of several are the c_i-weighted sums):
 - the aliasing of the spectrum beyond the WFS sampling d_s into the band, for a slope sensor,
   sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_s f_kx) sinc^2(d_s f_ky) W(f_k) |N(f_k . v)|^2
   with f_k = f + k / d_s;
-- the photon noise of slope measurements with variance sigma_g^2 (rad/m)^2 per sub-aperture,
-  reconstructed by least squares, sigma_g^2 d_s^2 / (4 pi^2 |f|^2) times the loop's noise gain;
+- the photon noise of a modulated pyramid of modulation radius m lambda / D: a slope sensor of
+  gradient noise sigma_g (rad/m) per sub-aperture below f_s = (pi / 2) m / D, where its phase
+  sensitivity (2 / pi) f D / m reaches 1, and a phase sensor of that unit sensitivity above it
+  (Verinaud 2004, Opt. Commun. 233, 27): sigma_g^2 d_s^2 / (4 pi^2 min(|f|, f_s)^2) times the
+  loop's noise gain;
 - random static segment pistons of RMS sigma on segments of area A_s (equal-area squares),
   sigma^2 A_s sinc^2(a fx) sinc^2(a fy), a = sqrt(A_s): outside the controlled band as it is,
   inside it only what the slope sensor aliases from beyond its sampling (the integrator removes a
@@ -54,7 +57,10 @@ class AOModel:
         The integrator (see `psidesign.budget.control_loop`).
     slope_noise : float
         RMS of the measured phase gradient per sub-aperture, sigma_g [rad/m at the WFS
-        wavelength].
+        wavelength], in the slope regime.
+    modulation_radius_lambda_d : float
+        The pyramid's modulation radius m [lambda/D]: its response saturates above
+        f_s = (pi / 2) m / D.
     wfs_wavelength : float
         [m].
     segment_piston : float
@@ -74,6 +80,7 @@ class AOModel:
     delay_frames: int
     slope_noise: float
     wfs_wavelength: float
+    modulation_radius_lambda_d: float
     segment_piston: float = 0.0
     segment_area: float = 0.0
 
@@ -176,10 +183,17 @@ def aliasing_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     )
 
 
+def saturation_frequency(model: AOModel) -> float:
+    """f_s = (pi / 2) m / D [1/m]: above it the pyramid reads phase, not slope."""
+    return np.pi / 2 * model.modulation_radius_lambda_d / model.diameter
+
+
 def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """Photon noise of the slope measurements reconstructed into the band, after the loop."""
+    """Photon noise of the pyramid's measurements reconstructed into the band, after the loop:
+    the slope regime's sigma_g^2 d_s^2 / (4 pi^2 f^2) below `saturation_frequency`, constant
+    above it (the response saturates: a slope sensor's model there would be optimistic)."""
     gain = control_loop.noise_gain(model.frame_rate, model.gain, model.delay_frames)
-    f2 = grid.radius**2
+    f2 = np.minimum(grid.radius, saturation_frequency(model)) ** 2
     keep = controlled(grid, model) & (grid.radius >= 1 / model.diameter)  # no piston, no tilt
     phase = np.divide(
         model.slope_noise**2 * model.wfs_pitch**2,

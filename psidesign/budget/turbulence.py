@@ -7,6 +7,10 @@
   (Kolmogorov for L0 -> infinity; the constant is
   (24/5 Gamma(6/5))^(5/6) Gamma(11/6)^2 / (2 pi^(11/3)) = 0.022896).
 - Greenwood frequency of one frozen-flow layer, f_G = 0.427 v / r0 (Greenwood 1977, JOSA 67, 390).
+- What an ideal mirror correcting the square band |fx|, |fy| < f_c exactly leaves: W outside the
+  square. In polar coordinates the radial integral is closed, int_r^inf W f df
+  = (3/5) 0.0229 r0^(-5/3) (r^2 + 1/L0^2)^(-5/6), leaving 8 int_0^(pi/4) of it at
+  r = f_c / cos(theta): 0.231 (d/r0)^(5/3) for Kolmogorov turbulence and f_c = 1 / (2 d).
 - Tilt of the turbulence over a circular pupil of diameter D, per axis: the Zernike (Z-) tilt,
   the coefficient a of the least-squares plane 2 a x / R, has the variance
   integral of W(f) |Q(f)|^2 d^2f with |Q|^2 = 16 (J_2(pi D f) / (pi D f))^2 cos^2(theta)
@@ -93,3 +97,16 @@ def tilt_residual_variance(
         ).mean(axis=1)
 
     return _tilt_integral(diameter, r0, outer_scale, left)
+
+
+def square_band_residual_variance(r0: float, outer_scale: float, cutoff: float) -> float:
+    """Phase variance [rad^2 at r0's wavelength] of the von Karman spectrum outside the square
+    band |fx|, |fy| < ``cutoff`` [1/m]: what an ideal mirror of that band leaves (plain floats)."""
+    import scipy.integrate
+
+    coefficient = 3 / 5 * PHASE_PSD_COEFFICIENT * r0 ** (-5 / 3)
+
+    def beyond(theta):
+        return coefficient * ((cutoff / math.cos(theta)) ** 2 + outer_scale**-2) ** (-5 / 6)
+
+    return 8 * scipy.integrate.quad(beyond, 0, math.pi / 4)[0]
