@@ -411,6 +411,47 @@ def _figures(args: argparse.Namespace) -> int:
     return 0
 
 
+def _breakdown(args: argparse.Namespace) -> int:
+    import json
+
+    from psidesign.budget.error_budget import compute_budget
+    from psisim.config import simulation_config
+    from psisim.control.calibration import CalibrationStore, default_store_path
+    from psisim.engines.engine import engine_class
+    from psisim.studies.breakdown import breakdown, budget_terms
+
+    system, scenario, _ = definition_of(args, args.scenario)
+    config = simulation_config(system, scenario, args.duration)
+    burn_in = round(args.burn_in * config.frame_rate)
+    if burn_in >= config.steps:
+        raise DesignError(
+            f"--burn-in {args.burn_in:g} s: leaves none of the {config.duration:g} s to measure"
+        )
+    store = CalibrationStore(args.calibration_dir or default_store_path())
+    terms = breakdown(
+        config,
+        store,
+        engine_class("fast"),
+        config.steps,
+        burn_in,
+        progress=lambda line: print(f"psisim breakdown: {line}", file=sys.stderr),
+    )
+    result = {"system": config.system, "scenario": config.scenario, "duration_s": config.duration}
+    result |= terms | budget_terms(compute_budget(system, scenario))
+    if args.format == "json":
+        print(json.dumps(result, indent=2))
+        return 0
+    print(
+        f"{config.system} in {config.scenario}: {config.duration:g} s, the first "
+        f"{args.burn_in:g} s left out; simulated (variants of one run) against the budget [nm]"
+    )
+    for key in ("fitting", "servo_lag", "aliasing", "noise", "other", "total"):
+        simulated, budgeted = result[f"{key}_nm"], result[f"budget_{key}_nm"]
+        print(f"  {key.replace('_', '-'):10} {simulated:8.1f} {budgeted:8.1f}")
+    print(f"  {'simulated':10} {result['simulated_nm']:8.1f}")
+    return 0
+
+
 def _section(args: argparse.Namespace) -> int:
     from psisim.products.report_section import write_report_section
 
@@ -634,6 +675,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     contrast.add_argument("--plot", metavar="FILE", help="also draw the curves into a PNG")
     contrast.set_defaults(run=_contrast)
+
+    split = commands.add_parser(
+        "breakdown",
+        help="the simulation's own error breakdown: fitting, servo-lag, aliasing, noise and "
+        "other, by variants of one run, beside the error budget's",
+    )
+    add_system_options(split)
+    split.add_argument("--scenario", metavar="NAME|PATH", help="default: the system's own")
+    split.add_argument(
+        "--duration", type=float, default=1.0, metavar="SECONDS", help="of each variant (1 s)"
+    )
+    split.add_argument(
+        "--burn-in",
+        type=float,
+        default=0.2,
+        metavar="SECONDS",
+        help="left out of the averages while the loop closes (0.2 s)",
+    )
+    split.add_argument("--format", choices=("table", "json"), default="table")
+    _add_calibration_dir(split)
+    split.set_defaults(run=_breakdown)
 
     section = commands.add_parser(
         "section",

@@ -216,6 +216,9 @@ class Engine:
         self.noise_rng = np.random.default_rng(seeds[layers])
         self.vibrations = Vibrations(config, np.random.default_rng(seeds[layers + 2]))
         self.photon_noise = True
+        #: What the WFS is shown of a step's wavefront, ``sensed(opd, turbulence)`` (None: all of
+        #: it); the error breakdown's variants set it (`psisim.studies.breakdown`).
+        self.sensed = None
         self.step_index = 0
 
     @staticmethod
@@ -361,7 +364,8 @@ class Engine:
         with timer("atmosphere"):
             self.atmosphere.evolve_until(now)
             # The turbulence as a wavefront error [m]: phase at 1 m wavelength is 2 pi x OPD.
-            error = self.atmosphere.phase(1.0) / (2 * np.pi) + self.aberrations.wavefront(now)
+            turbulence = self.atmosphere.phase(1.0) / (2 * np.pi)
+            error = turbulence + self.aberrations.wavefront(now)
             if self.centroid is not None and config.tip_tilt_rate > 1:
                 self._tip_tilt_substeps(error, now)
             if self.vibrations:
@@ -370,7 +374,8 @@ class Engine:
             opd = error + sum(controller.wavefront() for controller in self.controllers)
         tip_tilt_mas = self._tip_tilt_mas(opd)
         with timer("wfs"):
-            image = self.frames(opd[None, :])[0]
+            sensed = opd if self.sensed is None else self.sensed(opd, turbulence)
+            image = self.frames(sensed[None, :])[0]
             rng = self.noise_rng if self.photon_noise else None
             measurements = self.estimator.slopes_and_means(image, rng)
             slopes = measurements[: self.estimator.measurements]

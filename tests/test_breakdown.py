@@ -1,0 +1,92 @@
+"""Issue 19: the simulation's own error breakdown (`psisim breakdown`), by variants of one run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from psidesign.budget.error_budget import compute_budget
+from psidesign.definitions.documents import split_overrides
+from psidesign.definitions.scenario import scenario_for
+from psidesign.definitions.system import load_system
+from psisim.cli import main
+from psisim.config import simulation_config
+from psisim.control.calibration import CalibrationStore
+from psisim.disturbances.atmosphere import remove_modes
+from psisim.engines.fast import FastEngine
+from psisim.studies.breakdown import DMFit
+
+SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
+
+
+def _definition(overrides):
+    system_overrides, scenario_overrides = split_overrides(overrides)
+    system = load_system("keck2", system_overrides)
+    return system, scenario_for(system, None, scenario_overrides)
+
+
+def test_the_dm_fit_of_the_turbulence_is_the_budget_s_fitting_error(tmp_path):
+    """The least-squares fit of psisim's own turbulence by psisim's own Gaussian influence
+    functions on Keck II at its defaults (21 actuators, 40 px), 20 screens 2 m apart, against the
+    budget's kappa (d/r0)^(5/3) with kappa = 0.28, within 15% (measured 111 nm against 117; at 120
+    px 114; an ideal square-band mirror would leave 106)."""
+    system, scenario = _definition(["scenario.atmosphere.wind_speed=20 m/s"])
+    engine = FastEngine(
+        simulation_config(system, scenario, 1.0), CalibrationStore(tmp_path), calibrated=False
+    )
+    fit = DMFit(engine.influence, engine._weights)
+    variances = []
+    for time in np.arange(0, 2.0, 0.1):
+        engine.atmosphere.evolve_until(time)
+        turbulence = engine.atmosphere.phase(1.0) / (2 * np.pi)
+        left = remove_modes(fit.out_of_band(turbulence), engine._modes, engine._weights)
+        variances.append(np.sum(engine._weights * left**2))
+    fitting = {t.name: t.wfe_nm for t in compute_budget(system, scenario).terms}["DM fitting"]
+    assert np.sqrt(np.mean(variances)) * 1e9 == pytest.approx(fitting, rel=0.15)
+
+
+def test_a_dm_fit_reproduces_what_the_dm_can_make(tmp_path):
+    system, scenario = _definition(SMALL)
+    engine = FastEngine(
+        simulation_config(system, scenario, 1.0), CalibrationStore(tmp_path), calibrated=False
+    )
+    fit = DMFit(engine.influence, engine._weights)
+    commands = np.random.default_rng(1).normal(scale=50e-9, size=engine.actuator_count)
+    surface = engine.influence @ commands
+    inside = engine._weights > 0
+    assert np.allclose(fit.fit(surface)[inside], surface[inside], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def small_breakdown(tmp_path_factory):
+    calibration = tmp_path_factory.mktemp("calibration")
+    args = ["breakdown", "--system", "keck2", "--duration", "0.4", "--burn-in", "0.1"]
+    args += [f"--set={s}" for s in SMALL] + [
+        "--format",
+        "json",
+        "--calibration-dir",
+        str(calibration),
+    ]
+    return args
+
+
+def test_the_breakdown_adds_up_to_the_run_and_stands_beside_the_budget(small_breakdown, capsys):
+    """The five terms add in quadrature to the run's own residual: exactly when every variant
+    does better without its error source (the differences telescope), not when a difference comes
+    out negative and is reported as 0 (the sources interact), hence within 10%. Each term has the
+    budget's value beside it under the issue's keys."""
+    assert main(small_breakdown) == 0
+    result = json.loads(capsys.readouterr().out)
+    terms = ("fitting", "servo_lag", "aliasing", "noise", "other")
+    for term in (*terms, "total"):
+        assert result[f"{term}_nm"] >= 0 and result[f"budget_{term}_nm"] >= 0
+    assert result["total_nm"] == pytest.approx(result["simulated_nm"], rel=0.1)
+    quadrature = np.sqrt(sum(result[f"{t}_nm"] ** 2 for t in terms))
+    assert result["total_nm"] == pytest.approx(quadrature)
+    assert result["fitting_nm"] > result["noise_nm"]  # a bright star: noise is the least
+
+
+def test_a_burn_in_longer_than_the_run_is_refused(small_breakdown, capsys):
+    args = [a if a != "0.1" else "0.5" for a in small_breakdown]
+    assert main(args) == 2
+    assert "--burn-in 0.5 s" in capsys.readouterr().err
