@@ -178,7 +178,7 @@ def _report(args: argparse.Namespace) -> str:
     system_overrides, scenario_overrides = split_overrides(args.overrides)
     raw, source = read_system(args.system, system_overrides)
     document = build_report(
-        raw, source, args.runs, shlex.join(args.command_line), scenario_overrides
+        raw, source, args.runs, shlex.join(args.command_line), scenario_overrides, args.breakdowns
     )
     path = write_report(args.out, document)
     return f"{path}: design report of {raw['name']} ({counted(len(args.runs), 'run')})"
@@ -276,6 +276,14 @@ def build_parser() -> argparse.ArgumentParser:
         dest="runs",
         metavar="RUN_DIR",
         help="a complete psisim run of the system or of its validation system (repeatable)",
+    )
+    report.add_argument(
+        "--breakdown",
+        action="append",
+        default=[],
+        dest="breakdowns",
+        metavar="FILE.json",
+        help="a psisim breakdown --format json file, shown beside the budget (repeatable)",
     )
     report.add_argument(
         "--out",

@@ -90,3 +90,51 @@ def test_a_burn_in_longer_than_the_run_is_refused(small_breakdown, capsys):
     args = [a if a != "0.1" else "0.5" for a in small_breakdown]
     assert main(args) == 2
     assert "--burn-in 0.5 s" in capsys.readouterr().err
+
+
+def _breakdown_file(tmp_path, **changes):
+    document = {"system": "keck2", "scenario": "keck-validation", "duration_s": 1.0}
+    for index, term in enumerate(("fitting", "servo_lag", "aliasing", "noise", "other", "total")):
+        document[f"{term}_nm"], document[f"budget_{term}_nm"] = 10.0 + index, 20.0 + index
+    document["simulated_nm"] = 16.5
+    document |= changes
+    path = tmp_path / "breakdown.json"
+    path.write_text(json.dumps({k: v for k, v in document.items() if v is not None}))
+    return path
+
+
+def test_the_report_shows_a_breakdown_beside_the_budget(tmp_path):
+    from psidesign.cli import main as design
+
+    out = tmp_path / "report.html"
+    assert (
+        design(
+            [
+                "report",
+                "--system",
+                "keck2",
+                "--breakdown",
+                str(_breakdown_file(tmp_path)),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    html = out.read_text()
+    assert "Error breakdown of keck2 in keck-validation (1 s)" in html
+    for value in ("10.0", "22.0", "16.5"):  # fitting simulated, aliasing budget, the run's own
+        assert f">{value}<" in html
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [({"aliasing_nm": None}, "no aliasing_nm"), ({"system": "mirao"}, "a breakdown of mirao")],
+)
+def test_a_bad_breakdown_file_is_refused_and_nothing_written(tmp_path, capsys, changes, message):
+    from psidesign.cli import main as design
+
+    out = tmp_path / "report.html"
+    path = _breakdown_file(tmp_path, **changes)
+    assert design(["report", "--system", "keck2", "--breakdown", str(path), "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()

@@ -198,6 +198,46 @@ def read_run_section(folder, system: System) -> RunSection:
     )
 
 
+#: The terms of a ``psisim breakdown --format json`` file, as its keys name them.
+BREAKDOWN_TERMS = ("fitting", "servo_lag", "aliasing", "noise", "other", "total")
+
+
+def read_breakdown(path, system: System) -> HtmlTable:
+    """A ``psisim breakdown --format json`` file of ``system`` (or of its validation system) as a
+    table of the simulated terms beside the budget's; anything else refused."""
+    path = Path(path)
+    if not path.is_file():
+        raise DesignError(f"--breakdown {path}: no such file")
+    document = _read_json(path, "psisim breakdown file")
+    keys = [f"{t}_nm" for t in BREAKDOWN_TERMS] + [f"budget_{t}_nm" for t in BREAKDOWN_TERMS]
+    missing = [
+        key
+        for key in (*keys, "system", "scenario", "duration_s", "simulated_nm")
+        if key not in document
+    ]
+    if missing:
+        raise DesignError(f"--breakdown {path}: not a psisim breakdown file (no {missing[0]})")
+    accepted = [system.name, *([system.validation_system] if system.validation_system else [])]
+    if document["system"] not in accepted:
+        raise DesignError(
+            f"--breakdown {path}: a breakdown of {document['system']}, not of "
+            f"{' or '.join(accepted)}"
+        )
+    names = [t.replace("_", "-") for t in BREAKDOWN_TERMS] + ["the run's own residual"]
+    simulated = [f"{document[f'{t}_nm']:.1f}" for t in BREAKDOWN_TERMS]
+    budgeted = [f"{document[f'budget_{t}_nm']:.1f}" for t in BREAKDOWN_TERMS]
+    return HtmlTable(
+        f"Error breakdown of {document['system']} in {document['scenario']} "
+        f"({document['duration_s']:g} s): simulated against the budget [nm]",
+        {
+            "term": names,
+            "simulated": [*simulated, f"{document['simulated_nm']:.1f}"],
+            "budget": [*budgeted, ""],
+        },
+        ("simulated", "budget"),
+    )
+
+
 def _definition_table(raw: dict, source: str) -> HtmlTable:
     """The definition as written: one row per key, ``[[surfaces]]`` one row per surface."""
     sections, keys, values = [], [], []
@@ -248,11 +288,13 @@ def build_report(
     run_folders: Sequence = (),
     command: str = "",
     scenario_overrides: Sequence[str] = (),
+    breakdown_files: Sequence = (),
 ) -> str:
     """The HTML report of the system defined by ``raw`` (from
     `psidesign.definitions.system.read_system`), with a section per run folder; the budget is
     that of the system's default scenario with ``scenario_overrides`` (``KEY=VALUE``, without the
-    ``scenario.`` prefix) applied. Runs are checked before anything is computed."""
+    ``scenario.`` prefix) applied, with a table per ``psisim breakdown`` JSON file of
+    ``breakdown_files`` beside it. Runs and files are checked before anything is computed."""
     from psidesign.budget.error_budget import budget_tables, compute_budget
     from psidesign.definitions.scenario import scenario_for
     from psidesign.first_order.design import design_first_order, relay_rows
@@ -278,6 +320,7 @@ def build_report(
         None if system.default_scenario is None else scenario_for(system, None, scenario_overrides)
     )
     sections = [read_run_section(folder, system) for folder in run_folders]
+    breakdowns = [read_breakdown(path, system) for path in breakdown_files]
     design = design_first_order(system)
     rows = relay_rows(design)
     relay = HtmlTable(
@@ -338,6 +381,7 @@ def build_report(
         emissivity=emissivity,
         comparison=comparison,
         budget=budget,
+        breakdowns=breakdowns,
         runs=sections,
         versions=_software_versions(),
         created=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
