@@ -134,12 +134,6 @@ def _tilt_mas(variance_per_axis: float, diameter: float) -> float:
     return angle * u.rad.to(u.mas)
 
 
-def _tilt_nm(angle_variance_rad2: float, diameter: float) -> float:
-    """The wavefront error [nm] of an image motion of variance ``angle_variance_rad2`` (both axes
-    together) on the sky: a tilt theta across the pupil is the plane theta x, of RMS theta D / 4."""
-    return math.sqrt(angle_variance_rad2) * diameter / 4 * 1e9
-
-
 def _tip_tilt_terms(system, scenario, diameter, r0, layers, frame_rate, wfs_photons) -> list:
     """The tip/tilt terms: the turbulence's tip/tilt (excluded when the scenario removes it, as
     the paper does), the vibrations when it has any, and with a ``[tip_tilt]`` loop its noise;
@@ -235,7 +229,9 @@ def _vibration_term(scenario, diameter, frame_rate, loop, rejection, unbounded) 
             f"{what}, through the tip/tilt loop's rejection |E(f)|^2: {left:.2f} mas RMS on the "
             "sky left; not in the contrast curve"
         )
-    return Term("vibrations", _tilt_nm(variance, diameter), formula)
+    return Term(
+        "vibrations", tip_tilt_sensing.tilt_wavefront_nm(math.sqrt(variance), diameter), formula
+    )
 
 
 def _tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, described) -> Term:
@@ -269,7 +265,7 @@ def _tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, describe
     variance = 2 * angle**2 * gain  # rad^2 on the sky, both axes, on the tip/tilt mirror
     return Term(
         "tip/tilt noise",
-        _tilt_nm(variance, diameter),
+        tip_tilt_sensing.tilt_wavefront_nm(math.sqrt(variance), diameter),
         f"{how}, x noise gain {gain:.3f} ({described}): "
         f"{math.sqrt(variance / 2) * u.rad.to(u.mas):.3f} mas per axis",
     )

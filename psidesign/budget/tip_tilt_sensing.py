@@ -1,4 +1,5 @@
-"""The photon noise of the two tip/tilt measurements, per axis, as angles on the sky.
+"""The photon noise of the two tip/tilt measurements, per axis, as angles on the sky, and the
+wavefront error of an image motion.
 
 - **The pyramid's mean slopes.** A modulated pyramid reads a tilt theta within its modulation
   radius alpha = m lambda / D as the slope (2 / pi) arcsin(theta / alpha) in every pupil pixel
@@ -26,3 +27,9 @@ def pyramid_tilt_noise(
 def centroid_noise(wavelength: float, photons: float, diameter: float) -> float:
     """RMS per axis [rad on the sky] of a diffraction-limited centroid of ``photons``."""
     return wavelength / (2 * math.sqrt(2 * photons) * diameter)
+
+
+def tilt_wavefront_nm(angle_rms: float, diameter: float) -> float:
+    """The wavefront error [nm] of an image motion of RMS ``angle_rms`` [rad on the sky]: a tilt
+    theta across the pupil is the plane theta x, of RMS theta D / 4 over a disk."""
+    return angle_rms * diameter / 4 * 1e9

@@ -124,7 +124,9 @@ def _tip_tilt_part(images, budget, path: Path, label: str):
     table of the simulated residual against the budget's tip/tilt terms and, line by line, what
     the tip/tilt loop's rejection leaves (`psidesign.budget.vibrations`); (None, None) when the
     run has no image motion or kept no tip/tilt telemetry."""
-    from psidesign.budget import control_loop, vibrations
+    import astropy.units as u
+
+    from psidesign.budget import control_loop, tip_tilt_sensing, vibrations
     from psisim.products.figures import plot_tip_tilt, tip_tilt_spectra
 
     config = images.config
@@ -143,7 +145,7 @@ def _tip_tilt_part(images, budget, path: Path, label: str):
 
     else:
         rejection = np.ones_like
-    rad_to_mas = 180 / np.pi * 3600e3
+    rad_to_mas = u.rad.to(u.mas)
     quantity, simulated, budgeted, marks = [], [], [], []
     for line_frequency, rms, _, damping in config.vibrations:
         rms_mas = rms * rad_to_mas
@@ -164,8 +166,7 @@ def _tip_tilt_part(images, budget, path: Path, label: str):
     total = images.record.get("tip_tilt_residual_mas", {}).get("total")
     if total is None:
         total = float(np.sqrt(np.trapezoid(tip_psd + tilt_psd, frequency)))
-    # A tilt theta across the pupil is the plane theta x, of RMS theta D / 4.
-    simulated_nm = total / rad_to_mas * config.diameter / 4 * 1e9
+    simulated_nm = tip_tilt_sensing.tilt_wavefront_nm(total / rad_to_mas, config.diameter)
     quantity += ["residual tip/tilt, both axes"] + [f"budget: {t.name}" for t in terms]
     simulated += [f"{total:.3f} mas = {simulated_nm:.1f} nm"] + ["" for _ in terms]
     budgeted += [f"{budget_nm:.1f} nm"] + [f"{t.wfe_nm:.1f} nm" for t in terms]
