@@ -91,18 +91,19 @@ def breakdown(config, store, engine_class, steps: int, burn_in: int, progress=No
         made.photon_noise = photon_noise
         return made
 
-    first = engine(config)
-    fit = DMFit(first.influence, first._weights)
-    variants = {}
-    for name, made, in_band in (
-        ("full", first, False),
-        ("noiseless", engine(config, False), False),
-        ("in_band", engine(config, False), True),
-        ("frozen", engine(frozen, False), True),
+    fit, variants = None, {}
+    for name, of, photon_noise, in_band in (  # one engine at a time: PSI-Red's are large
+        ("full", config, True, False),
+        ("noiseless", config, False, False),
+        ("in_band", config, False, True),
+        ("frozen", frozen, False, True),
     ):
         if progress is not None:
             progress(f"variant {name}: {steps} steps")
+        made = engine(of, photon_noise)
+        fit = fit or DMFit(made.influence, made._weights)
         variants[name] = _variant_residual(made, steps, burn_in, fit, in_band)
+        del made
 
     def difference(high, low):
         return math.sqrt(max(high - low, 0.0)) * 1e9
