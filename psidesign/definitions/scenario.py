@@ -107,8 +107,8 @@ class Vibration:
 
 @dataclass(frozen=True)
 class VibrationSpectrum:
-    """A measured one-sided PSD of the image motion on the sky [arcsec^2 / Hz] per axis, read from
-    a CSV file with the columns ``frequency_hz``, ``tip_mas2_per_hz``, ``tilt_mas2_per_hz``."""
+    """A measured one-sided PSD of the image motion on the sky per axis (angle^2 / Hz), read from a
+    CSV file with the columns ``frequency_hz``, ``tip_mas2_per_hz``, ``tilt_mas2_per_hz``."""
 
     path: str
     frequency: u.Quantity
@@ -260,7 +260,10 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
         vibration_spectrum=None
         if raw.get("vibration_spectrum") is None
         else read_vibration_spectrum(
-            _beside(source, parse_value("text", raw["vibration_spectrum"], "")),
+            _beside(
+                source,
+                parse_value("text", raw["vibration_spectrum"], f"{source}: vibration_spectrum"),
+            ),
             f"{source}: vibration_spectrum",
         ),
     )
