@@ -693,7 +693,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="left out of the averages while the loop closes (0.2 s)",
     )
-    split.add_argument("--format", choices=("table", "json"), default="table")
+    split.add_argument(
+        "--format",
+        choices=("table", "json"),
+        default="table",
+        help="output format (default: table; json: the issue's keys, for psidesign report)",
+    )
     _add_calibration_dir(split)
     split.set_defaults(run=_breakdown)
 
