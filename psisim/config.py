@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import astropy.units as u
 
 from psidesign.budget import turbulence
+from psidesign.budget.tip_tilt_sensing import separate_sensor_photons
 from psidesign.definitions.documents import definition_hash
 from psidesign.definitions.scenario import Scenario, scenario_from_mapping
 from psidesign.definitions.system import System, system_from_mapping
@@ -333,7 +334,7 @@ def simulation_config(
         interaction=simulation.interaction,
         reconstructor_precision=simulation.reconstructor_precision,
         pyramid_faces=wfs.pyramid_faces,
-        **_tip_tilt_fields(system, scenario, area),
+        **_tip_tilt_fields(system, scenario, diameter),
         vibrations=tuple(
             (
                 float(line.frequency.to_value(u.Hz)),
@@ -356,24 +357,19 @@ def simulation_config(
     )
 
 
-def _tip_tilt_fields(system: System, scenario: Scenario, area: float) -> dict:
+def _tip_tilt_fields(system: System, scenario: Scenario, diameter: float) -> dict:
     """The ``tip_tilt_*`` fields of a system's ``[tip_tilt]`` loop (none: no loop)."""
     loop = system.tip_tilt
     if loop is None:
         return {}
     fields = {"tip_tilt_gain": loop.gain, "tip_tilt_delay_frames": loop.delay_frames}
     if loop.sensor == "separate":
-        rate = loop.frame_rate(system.loop.frame_rate)
         fields |= {
             "tip_tilt_sensor": "separate",
             "tip_tilt_rate": loop.rate,
             "tip_tilt_wavelength": float(loop.wavelength.to_value(u.m)),
-            "tip_tilt_photons": photons_per_frame(
-                scenario.guide_star.magnitude,
-                PHOTOMETRIC_BANDS[loop.band],
-                area * u.m**2,
-                loop.throughput,
-                1 / rate,
+            "tip_tilt_photons": separate_sensor_photons(
+                loop, scenario.guide_star.magnitude, diameter, system.loop.frame_rate
             ),
         }
     return fields

@@ -248,13 +248,8 @@ def _tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, describe
             f"{modulation:g} lambda/D, N = {wfs_photons:.4g} photons a frame"
         )
     else:
-        area = math.pi / 4 * diameter**2
-        photons = photons_per_frame(
-            scenario.guide_star.magnitude,
-            PHOTOMETRIC_BANDS[loop.band],
-            area * u.m**2,
-            loop.throughput,
-            1 / (rate * u.Hz),
+        photons = tip_tilt_sensing.separate_sensor_photons(
+            loop, scenario.guide_star.magnitude, diameter, system.loop.frame_rate
         )
         angle = tip_tilt_sensing.centroid_noise(loop.wavelength.to_value(u.m), photons, diameter)
         how = (

@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import math
 
+import astropy.units as u
+
+from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
+
 
 def pyramid_tilt_noise(
     modulation_lambda_d: float, wavelength: float, photons: float, diameter: float
@@ -33,3 +37,13 @@ def tilt_wavefront_nm(angle_rms: float, diameter: float) -> float:
     """The wavefront error [nm] of an image motion of RMS ``angle_rms`` [rad on the sky]: a tilt
     theta across the pupil is the plane theta x, of RMS theta D / 4 over a disk."""
     return angle_rms * diameter / 4 * 1e9
+
+
+def separate_sensor_photons(loop, magnitude: float, diameter: float, wfs_frame_rate) -> float:
+    """Photons a separate tip/tilt sensor (a ``[tip_tilt]`` table) gets in one of its frames
+    from a guide star of ``magnitude`` in its band, over the full aperture of ``diameter`` [m]."""
+    area = math.pi / 4 * diameter**2 * u.m**2
+    exposure = 1 / loop.frame_rate(wfs_frame_rate)
+    return photons_per_frame(
+        magnitude, PHOTOMETRIC_BANDS[loop.band], area, loop.throughput, exposure
+    )

@@ -351,7 +351,8 @@ class Engine:
         held = self._tip_tilt_mas(error) / RAD_TO_MAS
         for index in range(1, rate):
             time = now - (rate - index) / (rate * self.config.frame_rate)
-            mirror = self._tip_tilt_mas(loop.wavefront()) / RAD_TO_MAS
+            # The mirror's wavefront is twice its surface, whose mode coefficients are the commands.
+            mirror = 2 * loop.commands * self._mas_per_tip_tilt / RAD_TO_MAS
             angles = held + mirror + (self.vibrations.tip_tilt(time) if self.vibrations else 0)
             loop.measure(self.centroid.measure(angles, self.photon_noise))
             loop.advance()

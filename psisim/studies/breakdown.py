@@ -33,10 +33,10 @@ from psisim.disturbances.atmosphere import remove_modes
 
 #: The terms, in the order the budget lists them, with the budget's term names.
 TERMS = {
-    "fitting": ("DM fitting",),
-    "servo_lag": ("servo-lag",),
-    "aliasing": ("WFS aliasing",),
-    "noise": ("WFS photon noise",),
+    "fitting": "DM fitting",
+    "servo_lag": "servo-lag",
+    "aliasing": "WFS aliasing",
+    "noise": "WFS photon noise",
 }
 
 
@@ -64,18 +64,23 @@ def _variant_residual(engine, steps: int, burn_in: int, fit: DMFit, sense_in_ban
     """Mean-square residual [m^2] of an engine's loop over its steps after ``burn_in``, and the
     mean-square of the DM fit's residual of its turbulence over the same steps. With
     ``sense_in_band``, the WFS sees the residual less the turbulence's out-of-band part."""
-    if sense_in_band:
-        engine.sensed = lambda opd, turbulence: opd - fit.out_of_band(turbulence)
+    out_of_band = []  # each step's, computed once as the step shows the WFS its wavefront
+
+    def sensed(opd, turbulence):
+        out_of_band.append(fit.out_of_band(turbulence))
+        return opd - out_of_band[-1] if sense_in_band else opd
+
+    engine.sensed = sensed
     modes = engine._modes[:1] if engine.config.tip_tilt_removed else engine._modes
     loop, fitting = [], []
     with engine.stepping():
         for index in range(steps):
             frame = engine.step()
+            left = out_of_band.pop()
             if index < burn_in:
                 continue
             loop.append((frame["wfe_nm"] * 1e-9) ** 2)
-            turbulence = engine.atmosphere.phase(1.0) / (2 * np.pi)
-            left = remove_modes(fit.out_of_band(turbulence), modes, engine._weights)
+            left = remove_modes(left, modes, engine._weights)
             fitting.append(float(np.sum(engine._weights * left**2)))
     return float(np.mean(loop)), float(np.mean(fitting))
 
@@ -127,12 +132,9 @@ def budget_terms(budget) -> dict:
     """The analytic budget's values of the same terms [nm], ``other`` the quadrature sum of its
     remaining terms (static aberrations, tip/tilt), and its total."""
     values = {term.name: term.wfe_nm for term in budget.terms}
-    result = {
-        f"budget_{key}_nm": sum(values.get(n, 0.0) for n in names) for key, names in TERMS.items()
-    }
-    named = {n for names in TERMS.values() for n in names}
+    result = {f"budget_{key}_nm": values.get(name, 0.0) for key, name in TERMS.items()}
     result["budget_other_nm"] = math.sqrt(
-        sum(value**2 for name, value in values.items() if name not in named)
+        sum(value**2 for name, value in values.items() if name not in TERMS.values())
     )
     result["budget_total_nm"] = budget.total_wfe_nm
     return result
