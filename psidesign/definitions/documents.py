@@ -31,6 +31,17 @@ def spec(kind: str, default: Any = dataclasses.MISSING, *, choices: tuple = (), 
     return field(default=default, metadata=metadata)
 
 
+def subsection(cls: type):
+    """A dataclass field holding a nested table of the section (``[wfs.detector]``), built with
+    `build_section` from the dataclass ``cls``; None when the definition has no such table."""
+    return field(default=None, metadata={"section": cls})
+
+
+def subsection_where(where: str, name: str) -> str:
+    """How errors name a nested table: ``file: [wfs]`` -> ``file: [wfs.detector]``."""
+    return f"{where[:-1]}.{name}]" if where.endswith("]") else f"{where}.{name}"
+
+
 def unknown_name(where: str, what: str, name: str, known) -> DesignError:
     """The one-line error for an unknown key or section: it names the closest known names, or all
     of them when there are few, never a page of them."""
@@ -51,12 +62,17 @@ def build_section(cls: type, raw: Any, where: str):
     """Build a section dataclass from a TOML table, checking every key against its kind."""
     if not isinstance(raw, Mapping):
         raise DesignError(f"{where}: expected a table of keys, got {raw!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if "kind" in f.metadata}
+    fields = {f.name: f for f in dataclasses.fields(cls) if {"kind", "section"} & set(f.metadata)}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         raise unknown_name(where, "key", unknown[0], fields)
     values = {}
     for name, declared in fields.items():
+        if "section" in declared.metadata:
+            if name in raw:
+                nested = subsection_where(where, name)
+                values[name] = build_section(declared.metadata["section"], raw[name], nested)
+            continue
         if name not in raw:
             if declared.default is dataclasses.MISSING:
                 raise DesignError(f"{where}: missing key '{name}'")

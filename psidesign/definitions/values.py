@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from typing import Any
 
 import astropy.units as u
@@ -25,6 +26,8 @@ _UNIT_EXAMPLES = {
     "wavefront error": "'120 nm'",
     "time": "'30 s'",
     "direction": "'45 deg'",
+    "electrons": "'0.3 electron'",
+    "electron rate": "'0.01 electron / s'",
 }
 _UNITS = {
     "length": u.m,
@@ -35,8 +38,15 @@ _UNITS = {
     "wavefront error": u.nm,
     "time": u.s,
     "direction": u.deg,
+    "electrons": u.electron,
+    "electron rate": u.electron / u.s,
 }
-_ZERO_ALLOWED = ("wavefront error",)  # an error term may be zero; a length or a rate may not
+_NAMED = {"electrons": "a number of electrons"}
+_ZERO_ALLOWED = (
+    "wavefront error",
+    "electrons",
+    "electron rate",
+)  # an error term may be zero; a length or a rate may not
 
 
 def parse_value(kind: str, value: Any, where: str, *, choices: tuple = (), infinite: bool = False):
@@ -92,6 +102,8 @@ def parse_value(kind: str, value: Any, where: str, *, choices: tuple = (), infin
         return fraction
     if kind == "emissivity":
         return _parse_emissivity(value, where)
+    if kind == "surface brightness":
+        return _parse_surface_brightness(value, where)
     if kind in _UNITS:
         return _parse_quantity(kind, value, where, infinite=infinite)
     raise AssertionError(f"unknown value kind {kind!r}")  # a bug in a section declaration
@@ -110,7 +122,7 @@ def _parse_fraction(value: Any, where: str) -> float:
 
 
 def _parse_quantity(kind: str, value: Any, where: str, *, infinite: bool) -> u.Quantity:
-    a_kind = f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}"
+    a_kind = _NAMED.get(kind, f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}")
     expected = f"expected {a_kind} with a unit, such as {_UNIT_EXAMPLES[kind]}"
     if not isinstance(value, str):
         raise DesignError(f"{where} = {value!r}: {expected}")
@@ -135,6 +147,19 @@ def _parse_quantity(kind: str, value: Any, where: str, *, infinite: bool) -> u.Q
     elif not quantity.value > 0:
         raise DesignError(f"{where} = {value!r}: expected a positive {kind}")
     return quantity
+
+
+_SURFACE_BRIGHTNESS = re.compile(r"^\s*([-+]?[\d.]+(?:[eE][-+]?\d+)?)\s*mag\s*/\s*arcsec\^?2\s*$")
+
+
+def _parse_surface_brightness(value: Any, where: str) -> float:
+    """A surface brightness in magnitudes per square arcsecond, ``'13.5 mag/arcsec2'``."""
+    match = _SURFACE_BRIGHTNESS.match(value) if isinstance(value, str) else None
+    if match is None:
+        raise DesignError(
+            f"{where} = {value!r}: expected a surface brightness such as '13.5 mag/arcsec2'"
+        )
+    return float(match[1])
 
 
 def _parse_emissivity(value: Any, where: str) -> Emissivity:
