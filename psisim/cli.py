@@ -8,6 +8,7 @@ from pathlib import Path
 
 from psidesign import __version__
 from psidesign.cli import add_system_options, command_parser, guarded
+from psidesign.definitions.scenario import NOISE_MODELS
 from psidesign.errors import DesignError
 
 ENGINES = ("fast", "reference")
@@ -351,7 +352,7 @@ def _contrast(args: argparse.Namespace) -> int:
 
     from psisim.products.exposures import contrast_of_run
 
-    curve, exposures, images = contrast_of_run(args.run_dir, args.exposure)
+    curve, exposures, images = contrast_of_run(args.run_dir, args.exposure, args.noise)
     _warn_if_diverged(images)
     if args.plot:
         from psisim.products.figures import plot_contrast
@@ -368,9 +369,16 @@ def _contrast(args: argparse.Namespace) -> int:
         for row in rows:
             print(",".join(f"{value:.6g}" for value in row))
         return 0
+    noise = images.noise
     print(
         f"{images.folder}: {curve.n_exposures} exposures of {curve.exposure_s:g} s "
         f"({exposures.unused_planes} planes left over); 5-sigma student-t raw contrast"
+        + (
+            ""
+            if noise is None
+            else f"; detector noise: {noise.background:.4g} e-/s/pixel of background, "
+            f"{noise.star_peak_electrons:.4g} e- per frame in the PSF's peak"
+        )
     )
     print(f"{'sep [l/D]':>10} {'sep [as]':>9} {'median':>10} {'p16':>10} {'p84':>10}")
     for row in rows:
@@ -674,6 +682,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="output format (default: table)",
     )
     contrast.add_argument("--plot", metavar="FILE", help="also draw the curves into a PNG")
+    contrast.add_argument(
+        "--noise",
+        choices=NOISE_MODELS,
+        help="the science detector's noise in the exposures: photon (noiseless images, as the "
+        "paper) or detector (background, photon and read noise; the run's definition's "
+        "[science.detector] and the scenario's [sky]); default: the run's scenario's",
+    )
     contrast.set_defaults(run=_contrast)
 
     split = commands.add_parser(

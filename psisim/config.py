@@ -21,9 +21,10 @@ import astropy.units as u
 from psidesign.budget import turbulence
 from psidesign.budget.tip_tilt_sensing import separate_sensor_photons
 from psidesign.definitions.documents import definition_hash
-from psidesign.definitions.scenario import Scenario, scenario_from_mapping
-from psidesign.definitions.system import System, system_from_mapping
+from psidesign.definitions.scenario import Scenario, scenario_for, scenario_from_mapping
+from psidesign.definitions.system import System, load_system, system_from_mapping
 from psidesign.errors import DesignError
+from psidesign.thermal.background import wfs_background_photons
 from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 
 #: Version of the engines' physics; part of every calibration key.
@@ -84,6 +85,12 @@ class SimulationConfig:
     vibrations: tuple[tuple[float, float, float, float], ...] = ()
     #: A measured vibration PSD: rows of (frequency [Hz], tip and tilt PSD [rad^2 / Hz]).
     vibration_spectrum: tuple[tuple[float, float, float], ...] = ()
+    #: The WFS detector (`psisim.wavefront_sensing.detector`); the defaults are photon noise only.
+    wfs_quantum_efficiency: float = 1.0
+    wfs_excess_noise_factor: float = 1.0
+    wfs_read_noise: float = 0.0  # electrons RMS per pixel and frame, referred to the detected
+    wfs_dark_electrons: float = 0.0  # per pixel and frame
+    wfs_background_photons: float = 0.0  # sky and warm optics, per pixel and frame
 
     @property
     def steps(self) -> int:
@@ -212,6 +219,11 @@ _ADDED_FIELDS = {
     "tip_tilt_photons": 0.0,
     "vibrations": (),
     "vibration_spectrum": (),
+    "wfs_quantum_efficiency": 1.0,
+    "wfs_excess_noise_factor": 1.0,
+    "wfs_read_noise": 0.0,
+    "wfs_dark_electrons": 0.0,
+    "wfs_background_photons": 0.0,
 }
 
 
@@ -335,6 +347,7 @@ def simulation_config(
         reconstructor_precision=simulation.reconstructor_precision,
         pyramid_faces=wfs.pyramid_faces,
         **_tip_tilt_fields(system, scenario, diameter),
+        **_wfs_detector_fields(system, scenario),
         vibrations=tuple(
             (
                 float(line.frequency.to_value(u.Hz)),
@@ -375,6 +388,32 @@ def _tip_tilt_fields(system: System, scenario: Scenario, diameter: float) -> dic
     return fields
 
 
+def _wfs_detector_fields(system: System, scenario: Scenario) -> dict:
+    """The ``wfs_*`` detector fields of a scenario with ``noise = "detector"`` (else none: photon
+    noise only); the background per pixel and frame from `wfs_background_photons`."""
+    if not scenario.detector_noise:
+        return {}
+    wfs, frame = system.wfs, 1 / system.loop.frame_rate
+    missing = [
+        name
+        for name, value in (("[wfs.detector]", wfs.detector), ("[wfs] field_stop", wfs.field_stop))
+        if value is None
+    ]
+    if missing:
+        raise DesignError(
+            f"{system.source}: scenario {scenario.name}'s noise = 'detector' needs "
+            f"{', '.join(missing)}"
+        )
+    detector = wfs.detector
+    return {
+        "wfs_quantum_efficiency": detector.quantum_efficiency,
+        "wfs_excess_noise_factor": detector.excess_noise_factor,
+        "wfs_read_noise": float(detector.effective_read_noise.to_value(u.electron)),
+        "wfs_dark_electrons": float((detector.dark_current * frame).to_value(u.electron)),
+        "wfs_background_photons": wfs_background_photons(system, scenario),
+    }
+
+
 def recorded_definition(system: tuple[dict, str], scenario: tuple[dict, str]) -> dict:
     """The record a run keeps of the system and scenario it ran (their documents as parsed,
     overrides applied, and sources, as `read_system` and `read_scenario` give them), so that
@@ -396,6 +435,31 @@ def definition_of_record(record: dict) -> tuple[System, Scenario] | None:
         system_from_mapping(system["document"], system["source"]),
         scenario_from_mapping(scenario["document"], scenario["source"]),
     )
+
+
+def run_definition(record: dict, config: SimulationConfig):
+    """The system and scenario a run ran, and warnings: from its record, or (runs recorded
+    before runs kept their definitions) the built-in system it names, with a warning when the
+    run changed it. Returns (System, Scenario, list of str)."""
+    recorded = definition_of_record(record)
+    if recorded is not None:
+        return (*recorded, [])
+    system = load_system(config.system)
+    scenario = scenario_for(system, config.scenario)
+    definition = simulation_config(system, scenario, config.duration, config.seed)
+    warnings = []
+    if definition.config_hash != config.config_hash:
+        defined = definition.to_dict()
+        changed = [
+            key
+            for key, value in config.to_dict().items()
+            if defined.get(key) != value and key != "exposure"
+        ]
+        warnings.append(
+            f"the run changes the definition's {', '.join(changed) or 'exposure'}; the error "
+            f"budget is that of the definition of {config.system}"
+        )
+    return system, scenario, warnings
 
 
 def config_from_dict(document: dict) -> SimulationConfig:

@@ -1,5 +1,6 @@
 """psisim components against physics: turbulence statistics, the vortex null, pyramid linearity."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import hcipy
@@ -8,12 +9,19 @@ import pytest
 from scipy.special import j0
 
 from psidesign.budget import turbulence
+from psisim.config import SimulationConfig
 from psisim.disturbances.atmosphere import Atmosphere
 from psisim.optics import pupils
 from psisim.optics.science_camera import ScienceCamera
 from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidOptics
 
 R0, L0 = 0.2, 80.0
+#: The WFS detector fields of a configuration at their defaults: photon noise only.
+PHOTON_ONLY_DETECTOR = {
+    field.name: field.default
+    for field in dataclasses.fields(SimulationConfig)
+    if field.name.startswith("wfs_") and field.default is not dataclasses.MISSING
+}
 
 
 def _screens(tip_tilt_removed: bool, samples: int = 40):
@@ -101,6 +109,7 @@ def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
         pyramid_faces=4,
         optics_oversampling=oversampling,
         optics_px=32 * oversampling,
+        **PHOTON_ONLY_DETECTOR,
     )
     grid = hcipy.make_pupil_grid(32 * oversampling, 1.0)
     aperture = hcipy.make_circular_aperture(1.0)(grid)

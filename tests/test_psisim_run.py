@@ -276,6 +276,11 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "tip_tilt_photons",
         "vibrations",
         "vibration_spectrum",
+        "wfs_quantum_efficiency",
+        "wfs_excess_noise_factor",
+        "wfs_read_noise",
+        "wfs_dark_electrons",
+        "wfs_background_photons",
     )
     before = {k: v for k, v in four.to_dict().items() if k not in added}
     assert (

@@ -61,6 +61,7 @@ from psidesign.budget import (
 from psidesign.definitions.scenario import Scenario
 from psidesign.definitions.system import System
 from psidesign.errors import DesignError
+from psidesign.thermal.background import effective_wfs_photons
 from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 
 
@@ -300,7 +301,7 @@ def compute_budget(
     photons = photons_per_frame(
         magnitude, PHOTOMETRIC_BANDS[wfs.band], area * u.m**2, wfs.throughput, 1 / loop.frame_rate
     )
-    photons_per_subaperture = photons * wfs_pitch**2 / area
+    photons_per_subaperture = effective_wfs_photons(system, scenario, photons * wfs_pitch**2 / area)
     modulation = wfs.modulation_radius_lambda_d
     slope_noise = math.pi**2 * modulation / (diameter * math.sqrt(photons_per_subaperture))
     budget = system.budget
@@ -368,7 +369,12 @@ def compute_budget(
             f"{residual_psd.saturation_frequency(model):.3f} /m; "
             f"sigma_g = pi^2 m / (D sqrt(N_sub)), m = {modulation:g} lambda/D, "
             f"N_sub = {photons_per_subaperture:.4g} photons per sub-aperture and frame "
-            f"({wfs.band} = {magnitude:g}, throughput {wfs.throughput:g})",
+            f"({wfs.band} = {magnitude:g}, throughput {wfs.throughput:g}"
+            + (
+                "; the detector's noise and background as photons that give the same noise)"
+                if scenario.detector_noise
+                else ")"
+            ),
         ),
     ]
     if piston_nm > 0 and segment_area == 0:

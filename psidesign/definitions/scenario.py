@@ -29,6 +29,7 @@ from psidesign.definitions.documents import (
 )
 from psidesign.definitions.values import parse_value
 from psidesign.errors import DesignError
+from psidesign.thermal.photometry import PHOTOMETRIC_BANDS
 
 _PACKAGE = "psidesign.budgets.scenarios"
 
@@ -62,9 +63,11 @@ class Atmosphere:
 
 @dataclass(frozen=True)
 class GuideStar:
-    """The natural guide star: its magnitude in the WFS band (Vega)."""
+    """The natural guide star: its magnitude in the WFS band (Vega), and in the science band
+    (absent: the WFS band's, as the paper assumes)."""
 
     magnitude: float = spec("number")  # in the WFS band
+    science_magnitude: float | None = spec("number", None)
 
 
 @dataclass(frozen=True)
@@ -168,6 +171,25 @@ class Scenario:
     exposure: u.Quantity | None = None
     vibrations: tuple[Vibration, ...] = ()
     vibration_spectrum: VibrationSpectrum | None = None
+    #: ``photon``: photon noise only, as the paper; ``detector``: the detectors' own noise and the
+    #: sky's and the warm optics' background in the WFS frames and the science exposures too.
+    noise: str = "photon"
+    #: The sky's own surface brightness (mag / arcsec^2) per photometric band (H, K, L').
+    sky: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def detector_noise(self) -> bool:
+        return self.noise == "detector"
+
+    @property
+    def science_magnitude(self) -> float:
+        """The star's magnitude in the science band."""
+        star = self.guide_star
+        return star.magnitude if star.science_magnitude is None else star.science_magnitude
+
+    def sky_brightness(self, band: str) -> float | None:
+        """The sky's surface brightness in a band (mag / arcsec^2); None: not given."""
+        return self.sky.get(band)
 
     def check_vibrations(self, frame_rate: u.Quantity, where: str) -> None:
         """Refuse vibrations above half the frame rate: a loop sampling once a frame sees them
@@ -234,6 +256,8 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
         "exposure",
         "vibrations",
         "vibration_spectrum",
+        "noise",
+        "sky",
         *_SECTIONS,
     }
     unknown = sorted(set(raw) - known)
@@ -266,7 +290,28 @@ def scenario_from_mapping(raw: dict, source: str) -> Scenario:
             ),
             f"{source}: vibration_spectrum",
         ),
+        noise=parse_value(
+            "text", raw.get("noise", "photon"), f"{source}: noise", choices=NOISE_MODELS
+        ),
+        sky=_sky(raw.get("sky", {}), f"{source}: [sky]"),
     )
+
+
+#: The noise a scenario simulates (see `Scenario.noise`).
+NOISE_MODELS = ("photon", "detector")
+
+
+def _sky(raw, where: str) -> dict[str, float]:
+    """``[sky]``: band = "13.5 mag/arcsec2" entries, bands of `PHOTOMETRIC_BANDS`."""
+    if not isinstance(raw, dict):
+        raise DesignError(f"{where}: expected a table of band = '13.5 mag/arcsec2' entries")
+    for band in raw:
+        if band not in PHOTOMETRIC_BANDS:
+            raise unknown_name(where, "band", band, PHOTOMETRIC_BANDS)
+    return {
+        band: parse_value("surface brightness", value, f"{where} {band}")
+        for band, value in raw.items()
+    }
 
 
 def _vibrations(raw, where: str) -> tuple[Vibration, ...]:

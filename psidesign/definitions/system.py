@@ -30,6 +30,7 @@ from psidesign.definitions.documents import (
     parse_override,
     read_definition,
     spec,
+    subsection,
     unknown_name,
 )
 from psidesign.definitions.values import parse_value
@@ -76,6 +77,26 @@ class Relay:
 
 
 @dataclass(frozen=True)
+class WavefrontSensorDetector:
+    """The WFS detector's noise, beyond the photons' own: an avalanche photodiode array such as
+    SAPHIRA. ``read_noise`` is the multiplexer's at unit avalanche gain, so that ``gain`` divides
+    it (the read noise referred to the detected electrons); the avalanche multiplies the photon
+    noise's variance by the ``excess_noise_factor`` F = <M^2> / <M>^2 (1: a noiseless gain).
+    Used when the scenario's ``noise = "detector"``."""
+
+    read_noise: u.Quantity = spec("electrons", 0 * u.electron)
+    dark_current: u.Quantity = spec("electron rate", 0 * u.electron / u.s)
+    excess_noise_factor: float = spec("ratio", 1.0)
+    gain: float = spec("ratio", 1.0)
+    quantum_efficiency: float = spec("fraction", 1.0)
+
+    @property
+    def effective_read_noise(self) -> u.Quantity:
+        """The read noise referred to the detected electrons: read_noise / gain."""
+        return self.read_noise / self.gain
+
+
+@dataclass(frozen=True)
 class WavefrontSensor:
     """The pyramid wavefront sensor: reimager, pyramid and the pupil images on the detector."""
 
@@ -93,6 +114,9 @@ class WavefrontSensor:
     throughput: float | None = spec("fraction", None)
     #: Modulation positions summed in one WFS frame.
     modulation_steps: int = spec("count", 24)
+    #: Diameter of the field stop before the pyramid: the sky each pupil pixel sees.
+    field_stop: u.Quantity | None = spec("angle", None)
+    detector: WavefrontSensorDetector | None = subsection(WavefrontSensorDetector)
 
 
 @dataclass(frozen=True)
@@ -154,10 +178,28 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class ScienceDetector:
+    """The science camera's detector: its read noise per read, dark current and quantum
+    efficiency; ``read_interval`` is the longest integration of one read (an exposure of T is
+    ceil(T / read_interval) reads; absent, one read per exposure). Used when the scenario's
+    ``noise = "detector"``."""
+
+    read_noise: u.Quantity = spec("electrons", 0 * u.electron)
+    dark_current: u.Quantity = spec("electron rate", 0 * u.electron / u.s)
+    quantum_efficiency: float = spec("fraction", 1.0)
+    read_interval: u.Quantity | None = spec("time", None)
+
+
+@dataclass(frozen=True)
 class Science:
-    """The science channel."""
+    """The science channel: its wavelength, its photometric band (the star's flux and the sky's
+    brightness there), the throughput of the cold optics after the warm surfaces, and its
+    detector."""
 
     wavelength: u.Quantity = spec("length")
+    band: str | None = spec("text", None, choices=("H", "K", "L'"))
+    throughput: float = spec("fraction", 1.0)
+    detector: ScienceDetector | None = subsection(ScienceDetector)
 
 
 @dataclass(frozen=True)
@@ -414,6 +456,12 @@ def _check_consistency(system: System) -> None:
             f"{system.source}: [dm] actuators_across = {dm.actuators_across}: exceeds "
             f"actuators_manufactured = {dm.actuators_manufactured}"
         )
+    detector = system.wfs.detector if system.wfs is not None else None
+    if detector is not None and detector.excess_noise_factor < 1:
+        raise DesignError(
+            f"{system.source}: [wfs.detector] excess_noise_factor = "
+            f"{detector.excess_noise_factor:g}: an avalanche adds noise, expected 1 or more"
+        )
     tip_tilt = system.tip_tilt
     if tip_tilt is not None:
         own = ("wavelength", "band", "throughput")
@@ -446,15 +494,32 @@ def _apply_override(raw: dict, key: str, value: Any) -> None:
     if not dot and section in _TOP_LEVEL:
         raw[section] = value
         return
-    cls = _SECTIONS.get(section)
-    names = [f.name for f in dataclasses.fields(cls)] if cls else []
-    if not dot or name not in names:
-        known = [f"{s}.{f.name}" for s, c in _SECTIONS.items() for f in dataclasses.fields(c)]
-        raise unknown_name("--set", "key", key, [*_TOP_LEVEL, *known])
-    target = raw.setdefault(section, {})
-    if not isinstance(target, dict):
-        raise DesignError(f"--set {key}: [{section}] is not a table in the definition")
-    target[name] = value
+    cls, target, path = _SECTIONS.get(section), raw, [section, *name.split(".")]
+    for depth, part in enumerate(path[:-1]):
+        if depth > 0:  # a nested table: [wfs.detector]
+            declared = {f.name: f for f in dataclasses.fields(cls)}.get(part)
+            cls = None if declared is None else declared.metadata.get("section")
+        if cls is None:
+            break
+        target = target.setdefault(part, {})
+        if not isinstance(target, dict):
+            raise DesignError(f"--set {key}: [{'.'.join(path[: depth + 1])}] is not a table")
+    if not dot or cls is None or path[-1] not in {f.name for f in dataclasses.fields(cls)}:
+        raise unknown_name("--set", "key", key, [*_TOP_LEVEL, *_settable_keys()])
+    target[path[-1]] = value
+
+
+def _settable_keys(sections=None, prefix: str = "") -> list[str]:
+    """Every ``section.key`` (and ``section.table.key``) that ``--set`` knows."""
+    keys = []
+    for name, cls in (sections or _SECTIONS).items():
+        for declared in dataclasses.fields(cls):
+            nested = declared.metadata.get("section")
+            if nested is None:
+                keys.append(f"{prefix}{name}.{declared.name}")
+            else:
+                keys += _settable_keys({declared.name: nested}, f"{prefix}{name}.")
+    return keys
 
 
 def system_names() -> list[str]:

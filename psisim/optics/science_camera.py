@@ -17,6 +17,28 @@ from psisim.optics import pupils
 VORTEX_SAMPLING = 32
 
 
+def _peak_of(propagator, flat: hcipy.Wavefront) -> float:
+    return float(np.max(propagator.forward(flat).power))
+
+
+def science_focal_grid(config) -> hcipy.Grid:
+    """The science images' grid: ``focal_sampling`` pixels per lambda/D out to
+    ``focal_field_lambda_d``, at the science wavelength."""
+    return hcipy.make_focal_grid(
+        config.focal_sampling,
+        config.focal_field_lambda_d,
+        spatial_resolution=config.science_wavelength / config.diameter,
+    )
+
+
+def unaberrated_peak(config, pupil_grid, aperture) -> float:
+    """The share of the star's light in the unaberrated PSF's peak pixel: the unit of the
+    science images (without building the coronagraph)."""
+    flat = hcipy.Wavefront(aperture, config.science_wavelength)
+    flat.total_power = 1
+    return _peak_of(hcipy.FraunhoferPropagator(pupil_grid, science_focal_grid(config)), flat)
+
+
 class ScienceCamera:
     """The science camera at the science wavelength: the non-coronagraphic PSF and the vortex
     coronagraph's image, on a focal grid of ``focal_sampling`` pixels per lambda/D out to
@@ -26,11 +48,7 @@ class ScienceCamera:
     def __init__(self, config, pupil_grid, aperture, lyot_stop=None):
         self.config = config
         wavelength = config.science_wavelength
-        self.focal_grid = hcipy.make_focal_grid(
-            config.focal_sampling,
-            config.focal_field_lambda_d,
-            spatial_resolution=wavelength / config.diameter,
-        )
+        self.focal_grid = science_focal_grid(config)
         self.propagator = hcipy.FraunhoferPropagator(pupil_grid, self.focal_grid)
         # q = 32 samples per lambda/D at the finest level: enough for charge 2 (HCIPy's own
         # guidance in MultiScaleCoronagraph; its default 1024 is for high charges).
@@ -40,7 +58,7 @@ class ScienceCamera:
         self.lyot_stop = hcipy.Apodizer(lyot_stop)
         flat = hcipy.Wavefront(aperture, wavelength)
         flat.total_power = 1
-        self._peak = float(np.max(self.propagator.forward(flat).power))
+        self._peak = _peak_of(self.propagator, flat)
         self.unaberrated_psf = self.psf(flat)
         self.unaberrated_lyot_psf = (
             np.asarray(self.propagator.forward(self.lyot_stop.forward(flat)).power) / self._peak

@@ -6,11 +6,15 @@ without either, or when the run is shorter than the scenario's exposure, the who
 exposure. An exposure must be a whole number of the run's
 planes; planes left over after the last whole exposure are not used (the header says how many).
 The exposures are written next to the run as FITS cubes: ``exposures/coronagraph_<T>s.fits`` and
-``exposures/psf_<T>s.fits``.
+``exposures/psf_<T>s.fits``. Under the paper's photon noise they are the noiseless sums; with the
+run's scenario's ``noise = "detector"`` (or ``psisim contrast --noise detector``), as the science
+detector reads them, background, photon and read noise in (`psisim.optics.science_detector`;
+the header's NOISE, STARPEAK, BKG, DARK, RDNOISE and NREADS say how).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +25,8 @@ from astropy.table import Table
 
 from psidesign.errors import DesignError
 from psidesign.files import write_atomically
-from psisim.config import SimulationConfig, config_from_dict
+from psisim.config import SimulationConfig, config_from_dict, run_definition
+from psisim.optics.science_detector import ScienceNoise, science_noise
 from psisim.products.contrast import MedianContrast, median_contrast
 from psisim.products.run import RUN_FILE, Run, read_product
 
@@ -40,6 +45,8 @@ class RunImages:
     off_axis_psf : (ny, nx) the unaberrated PSF through the Lyot stop, one frame
     unaberrated_psf : (ny, nx) the unaberrated PSF without the Lyot stop, one frame
     headers : the primary headers of coronagraph.fits and psf.fits
+    noise : how the science detector reads its exposures (None: noiseless, photon noise only in
+        the WFS, as the paper; `psisim.optics.science_detector`)
     """
 
     folder: Path
@@ -51,6 +58,7 @@ class RunImages:
     off_axis_psf: np.ndarray
     unaberrated_psf: np.ndarray
     headers: dict
+    noise: ScienceNoise | None = None
 
     @property
     def pixel_lambda_d(self) -> float:
@@ -81,8 +89,12 @@ def _read_cube(path: Path):
         )
 
 
-def read_run_images(folder) -> RunImages:
-    """Read a complete run folder; a folder that is not one is refused in one line."""
+def read_run_images(folder, noise: str | None = None) -> RunImages:
+    """Read a complete run folder; a folder that is not one is refused in one line.
+
+    ``noise`` (``photon`` or ``detector``) replaces the recorded scenario's noise model for the
+    exposures (None: the scenario's own); a run recorded without its definition has noiseless
+    exposures."""
     folder = Path(folder)
     record = Run(folder).record  # an unreadable record is refused there
     if record is None:
@@ -116,7 +128,17 @@ def read_run_images(folder) -> RunImages:
         unaberrated["coronagraph"],
         unaberrated["psf"],
         headers,
+        _recorded_noise(record, config, noise),
     )
+
+
+def _recorded_noise(record: dict, config: SimulationConfig, noise: str | None):
+    """The science detector of the definition a run ran (`science_noise`), ``noise`` replacing
+    its scenario's noise model when given."""
+    system, scenario, _ = run_definition(record, config)
+    if noise is not None:
+        scenario = dataclasses.replace(scenario, noise=noise)
+    return science_noise(system, scenario, config)
 
 
 @dataclass(frozen=True)
@@ -157,9 +179,13 @@ def sum_exposures(images: RunImages, exposure_s: float | None = None) -> Exposur
         used = cube[: count * per_exposure]
         return used.reshape(count, per_exposure, *cube.shape[1:]).sum(axis=1)
 
+    def read(cube, stream):  # as the science detector reads the exposures
+        summed = grouped(cube)
+        return summed if images.noise is None else images.noise.read(summed, exposure_s, stream)
+
     return Exposures(
-        grouped(images.coronagraph),
-        grouped(images.psf),
+        read(images.coronagraph, 0),
+        read(images.psf, 1),
         grouped(frames),
         exposure_s,
         len(frames) - count * per_exposure,
@@ -182,6 +208,7 @@ def write_exposures(images: RunImages, exposures: Exposures) -> list[Path]:
         header["NEXP"] = (len(cube), "number of exposures")
         header["UNUSED"] = (exposures.unused_planes, "run planes after the last whole exposure")
         header["BUNIT"] = ("peak of the unaberrated PSF per frame", "plane = sum of its frames")
+        _noise_cards(header, images.noise, exposures.exposure_s)
         table = Table({"exposure": np.arange(len(cube)), "frames": exposures.frames})
         hdus = fits.HDUList(
             [
@@ -198,10 +225,22 @@ def write_exposures(images: RunImages, exposures: Exposures) -> list[Path]:
     return paths
 
 
-def contrast_of_run(folder, exposure_s: float | None = None):
+def _noise_cards(header, noise: ScienceNoise | None, exposure_s: float) -> None:
+    """Say in a cube's header how its detector read it."""
+    header["NOISE"] = ("detector" if noise else "none", "science detector noise in the planes")
+    if noise is None:
+        return
+    header["STARPEAK"] = (noise.star_peak_electrons, "e- per frame in the unit (PSF peak)")
+    header["BKG"] = (noise.background, "sky + warm optics [e-/s/pixel], subtracted")
+    header["DARK"] = (noise.dark_current, "dark current [e-/s/pixel], subtracted")
+    header["RDNOISE"] = (noise.read_noise, "read noise [e- per read]")
+    header["NREADS"] = (noise.reads(exposure_s), "reads per exposure")
+
+
+def contrast_of_run(folder, exposure_s: float | None = None, noise: str | None = None):
     """The exposures of a run (written as cubes) and their median contrast curve:
-    (MedianContrast, Exposures, RunImages)."""
-    return contrast_of_images(read_run_images(folder), exposure_s)
+    (MedianContrast, Exposures, RunImages); ``noise`` as `read_run_images`."""
+    return contrast_of_images(read_run_images(folder, noise), exposure_s)
 
 
 def contrast_of_images(images: RunImages, exposure_s: float | None = None):

@@ -40,34 +40,6 @@ def _table(title: str, columns: dict, numeric=()) -> dict:
     return {"title": title, "columns": columns, "numeric": list(numeric)}
 
 
-def _definition_of_run(images):
-    """The system and scenario a run ran: from its record, or (runs recorded before runs kept
-    their definitions) the built-in system it names, with a warning when the run changed it."""
-    from psidesign.definitions.scenario import scenario_for
-    from psidesign.definitions.system import load_system
-    from psisim.config import definition_of_record, simulation_config
-
-    config, warnings = images.config, []
-    recorded = definition_of_record(images.record)
-    if recorded is not None:
-        return (*recorded, warnings)
-    system = load_system(config.system)
-    scenario = scenario_for(system, config.scenario)
-    definition = simulation_config(system, scenario, config.duration, config.seed)
-    if definition.config_hash != config.config_hash:
-        defined = definition.to_dict()
-        changed = [
-            key
-            for key, value in config.to_dict().items()
-            if defined.get(key) != value and key != "exposure"
-        ]
-        warnings.append(
-            f"the run changes the definition's {', '.join(changed) or 'exposure'}; the error "
-            f"budget is that of the definition of {config.system}"
-        )
-    return system, scenario, warnings
-
-
 def _contrast_figure(images, curve, budget, path: Path, label: str):
     """The run's median contrast against the budget's analytic halo, as a (caption, path)."""
     from psisim.products.figures import plot_contrast
@@ -228,12 +200,13 @@ def report_section(images, folder: Path, against=None) -> dict:
     tip/tilt when it has image motion, and with ``against`` (another complete run's folder) its
     contrast beside that run's."""
     from psidesign.budget.error_budget import compute_budget, marechal_strehl
+    from psisim.config import run_definition
     from psisim.products.exposures import exposure_contrast, sum_exposures
     from psisim.products.figures import plot_snapshot, plot_telemetry
     from psisim.products.run import telemetry_means
 
     config, record = images.config, images.record
-    system, scenario, warnings = _definition_of_run(images)
+    system, scenario, warnings = run_definition(images.record, images.config)
     budget = compute_budget(system, scenario, config.guide_star_magnitude)
     loop = record.get("loop")  # recorded since the loop-health check
     if loop and loop["diverged"]:

@@ -36,6 +36,7 @@ import hcipy
 import numpy as np
 
 from psidesign.first_order.wfs import pupil_layout
+from psisim.wavefront_sensing.detector import WavefrontSensorDetector
 
 
 def pupil_offsets_px(config) -> np.ndarray:
@@ -173,6 +174,7 @@ class PyramidEstimator:
         self.config = config
         self.weights = slope_weights(pupil_offsets_px(config))
         self._indices = self._subaperture_indices()
+        self.detector = WavefrontSensorDetector(config)
         self.reference_slopes = None
 
     @property
@@ -212,12 +214,13 @@ class PyramidEstimator:
     def raw_slopes(self, image: np.ndarray, rng: np.random.Generator | None = None):
         """Normalised x and y slopes of the valid sub-apertures (before reference subtraction).
 
-        With ``rng``, the intensities are first turned into photon counts for the configured
-        photons per frame (Poisson noise drawn only for the pixels the slopes use).
+        With ``rng``, the intensities are first read by the detector for the configured photons
+        per frame (`psisim.wavefront_sensing.detector`: photon noise, and with a detector its own
+        noise and the background; drawn only for the pixels the slopes use).
         """
         intensities = self._pupil_intensities(image)
         if rng is not None:
-            intensities = rng.poisson(intensities * self.config.photons_per_frame).astype(float)
+            intensities = self.detector.read(intensities * self.config.photons_per_frame, rng)
         total = np.mean(intensities.sum(axis=0))
         if total <= 0:
             return np.zeros(self.measurements)
