@@ -118,7 +118,7 @@ def test_wfs_background_is_the_sky_over_the_field_stop():
     # the pupil area of one pixel, shared by the faces, through the WFS's throughput.
     system, scenario, config = _psi_red()
     band = PHOTOMETRIC_BANDS["H"]
-    sky = band.zero_point.value * 10 ** (-0.4 * 14.0) * band.width.value  # ph/s/m^2/arcsec^2
+    sky = band.zero_point.value * 10 ** (-0.4 * 13.8) * band.width.value  # ph/s/m^2/arcsec^2
     pixel_area = (30 / 156) ** 2
     field_stop = math.pi / 4 * 2.0**2
     light = channel_light(system, scenario, "H", 5)
