@@ -57,24 +57,21 @@ def test_nested_detector_tables_are_read_and_set():
 )
 def test_bad_detector_input_is_refused(system_overrides, scenario_overrides, message):
     with pytest.raises(DesignError, match=message):
-        system = load_system("psi-red", system_overrides)
+        load_system("psi-red", system_overrides)
         load_scenario("psi-red-demo", scenario_overrides)
-        system.wfs  # noqa: B018  (reached only when both loaded)
 
 
-def test_detector_noise_needs_the_detectors(definition_copy):
-    path = definition_copy("psi-red", {"[wfs.detector]": "[wfs.unused]"})
-    text = path.read_text().replace("[wfs.unused]", "[unused_table]")
-    # Without its [wfs.detector] table the definition cannot simulate the detector's noise.
-    start = text.index("[unused_table]")
-    end = text.index("[loop]")
-    path.write_text(text[:start] + text[end:])
-    system = load_system(str(path))
-    scenario = load_scenario("psi-red-demo", DETECTOR)
+def test_detector_noise_needs_the_detectors():
+    system = load_system("psi-red")
+    without = dataclasses.replace(system, wfs=dataclasses.replace(system.wfs, detector=None))
     with pytest.raises(DesignError, match=r"noise = 'detector' needs \[wfs.detector\]"):
-        simulation_config(system, scenario)
-    # The paper's photon noise does not need it.
-    simulation_config(system, load_scenario("psi-red-demo"))
+        simulation_config(without, load_scenario("psi-red-demo", DETECTOR))
+    simulation_config(without, load_scenario("psi-red-demo"))  # the paper's photon noise
+    science = dataclasses.replace(system.science, detector=None)
+    scenario = load_scenario("psi-red-demo", DETECTOR)
+    config = simulation_config(system, scenario, 0.01)
+    with pytest.raises(DesignError, match=r"needs \[science.detector\]"):
+        science_noise(dataclasses.replace(system, science=science), scenario, config)
 
 
 def test_photon_noise_scenarios_keep_their_configuration():

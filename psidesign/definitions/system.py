@@ -36,6 +36,10 @@ from psidesign.definitions.documents import (
 from psidesign.definitions.values import parse_value
 from psidesign.errors import DesignError
 from psidesign.thermal.emissivity import Emissivity
+from psidesign.thermal.photometry import PHOTOMETRIC_BANDS
+
+#: The bands a channel's star (and sky) can be given in (`psidesign.thermal.photometry`).
+_PHOTOMETRIC_BANDS = tuple(PHOTOMETRIC_BANDS)
 
 # --- sections ------------------------------------------------------------------------------------
 
@@ -107,7 +111,7 @@ class WavefrontSensor:
     reimager_magnification: float | None = spec("ratio", None)
     pupil_separation_px: int | None = spec("count", None)
     #: Photometric band of the guide star seen by the WFS (see `psidesign.thermal.photometry`).
-    band: str = spec("text", "H", choices=("H", "K", "L'"))
+    band: str = spec("text", "H", choices=_PHOTOMETRIC_BANDS)
     #: Radius of the circular modulation, in lambda/D at the WFS wavelength.
     modulation_radius_lambda_d: float | None = spec("ratio", None)
     #: Fraction of the guide-star photons at the telescope that reach the WFS detector.
@@ -143,7 +147,7 @@ class TipTilt:
     delay_frames: int = spec("frames", 1)
     rate: int = spec("count", 1)
     wavelength: u.Quantity | None = spec("length", None)
-    band: str | None = spec("text", None, choices=("H", "K", "L'"))
+    band: str | None = spec("text", None, choices=_PHOTOMETRIC_BANDS)
     throughput: float | None = spec("fraction", None)
 
     def frame_rate(self, wfs_frame_rate: u.Quantity) -> u.Quantity:
@@ -197,7 +201,7 @@ class Science:
     detector."""
 
     wavelength: u.Quantity = spec("length")
-    band: str | None = spec("text", None, choices=("H", "K", "L'"))
+    band: str | None = spec("text", None, choices=_PHOTOMETRIC_BANDS)
     throughput: float = spec("fraction", 1.0)
     detector: ScienceDetector | None = subsection(ScienceDetector)
 
