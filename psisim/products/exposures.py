@@ -92,9 +92,9 @@ def _read_cube(path: Path):
 def read_run_images(folder, noise: str | None = None) -> RunImages:
     """Read a complete run folder; a folder that is not one is refused in one line.
 
-    ``noise`` (``photon`` or ``detector``) replaces the recorded scenario's noise model for the
-    exposures (None: the scenario's own); a run recorded without its definition has noiseless
-    exposures."""
+    ``noise`` (``photon`` or ``detector``) replaces the run's scenario's noise model for the
+    exposures (None: the scenario's own; a run recorded without its definition predates the
+    detectors: photon noise only)."""
     folder = Path(folder)
     record = Run(folder).record  # an unreadable record is refused there
     if record is None:
@@ -135,6 +135,8 @@ def read_run_images(folder, noise: str | None = None) -> RunImages:
 def _recorded_noise(record: dict, config: SimulationConfig, noise: str | None):
     """The science detector of the definition a run ran (`science_noise`), ``noise`` replacing
     its scenario's noise model when given."""
+    if noise is None and "definition" not in record:
+        return None  # recorded before the detectors existed: the paper's photon noise
     system, scenario, _ = run_definition(record, config)
     if noise is not None:
         scenario = dataclasses.replace(scenario, noise=noise)
