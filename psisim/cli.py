@@ -105,6 +105,16 @@ def _add_calibration_dir(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_format(parser: argparse.ArgumentParser, choices=("table", "json"), note="") -> None:
+    """The ``--format`` option of a command that prints a table by default."""
+    parser.add_argument(
+        "--format",
+        choices=choices,
+        default="table",
+        help=f"output format (default: table{note})",
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
     from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.engines.engine import engine_class
@@ -647,12 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also time the stock-HCIPy reference engine in the same run",
     )
-    bench.add_argument(
-        "--format",
-        choices=("table", "json"),
-        default="table",
-        help="output format (default: table)",
-    )
+    _add_format(bench)
     bench.set_defaults(run=_bench)
 
     calibrate = commands.add_parser(
@@ -664,9 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine", choices=ENGINES, default="fast", help="engine calibrated (default: fast)"
     )
     _add_calibration_dir(calibrate)
-    calibrate.add_argument(
-        "--format", choices=("table", "json"), default="table", help="output (default: table)"
-    )
+    _add_format(calibrate)
     calibrate.set_defaults(run=_calibrate)
 
     exposure_help = "exposure [s] (default: the scenario's, else the whole run)"
@@ -675,12 +678,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     contrast.add_argument("run_dir", metavar="RUN_DIR", help="a complete run folder")
     contrast.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
-    contrast.add_argument(
-        "--format",
-        choices=("table", "json", "csv"),
-        default="table",
-        help="output format (default: table)",
-    )
+    _add_format(contrast, ("table", "json", "csv"))
     contrast.add_argument("--plot", metavar="FILE", help="also draw the curves into a PNG")
     contrast.add_argument(
         "--noise",
@@ -708,12 +706,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="left out of the averages while the loop closes (0.2 s)",
     )
-    split.add_argument(
-        "--format",
-        choices=("table", "json"),
-        default="table",
-        help="output format (default: table; json: the issue's keys, for psidesign report)",
-    )
+    _add_format(split, note="; json: the issue's keys, for psidesign report")
     _add_calibration_dir(split)
     split.set_defaults(run=_breakdown)
 
@@ -801,12 +794,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
     tune.add_argument("--out", default="piston-tuning", metavar="DIR", help="runs go here")
     tune.add_argument("--calibration-dir", metavar="DIR", help="calibration store")
-    tune.add_argument(
-        "--format",
-        choices=("table", "json"),
-        default="table",
-        help="output format (default: table)",
-    )
+    _add_format(tune)
     tune.set_defaults(run=_tune_piston)
 
     sweep = commands.add_parser(
