@@ -388,28 +388,32 @@ def _tip_tilt_fields(system: System, scenario: Scenario, diameter: float) -> dic
     return fields
 
 
-def _wfs_detector_fields(system: System, scenario: Scenario) -> dict:
-    """The ``wfs_*`` detector fields of a scenario with ``noise = "detector"`` (else none: photon
-    noise only); the background per pixel and frame from `wfs_background_photons`."""
-    if not scenario.detector_noise:
-        return {}
-    wfs, frame = system.wfs, 1 / system.loop.frame_rate
-    missing = [
-        name
-        for name, value in (("[wfs.detector]", wfs.detector), ("[wfs] field_stop", wfs.field_stop))
-        if value is None
-    ]
+def require_for_detector_noise(system: System, scenario: Scenario, parts: dict) -> None:
+    """Refuse, in one line, a scenario's ``noise = "detector"`` when a part of the definition it
+    needs is absent (``parts``: what the definition calls it -> its value, None when absent)."""
+    missing = [name for name, value in parts.items() if value is None]
     if missing:
         raise DesignError(
             f"{system.source}: scenario {scenario.name}'s noise = 'detector' needs "
             f"{', '.join(missing)}"
         )
+
+
+def _wfs_detector_fields(system: System, scenario: Scenario) -> dict:
+    """The ``wfs_*`` detector fields of a scenario with ``noise = "detector"`` (else none: photon
+    noise only); the background per pixel and frame from `wfs_background_photons`."""
+    if not scenario.detector_noise:
+        return {}
+    wfs = system.wfs
+    require_for_detector_noise(
+        system, scenario, {"[wfs.detector]": wfs.detector, "[wfs] field_stop": wfs.field_stop}
+    )
     detector = wfs.detector
     return {
         "wfs_quantum_efficiency": detector.quantum_efficiency,
         "wfs_excess_noise_factor": detector.excess_noise_factor,
         "wfs_read_noise": float(detector.effective_read_noise.to_value(u.electron)),
-        "wfs_dark_electrons": float((detector.dark_current * frame).to_value(u.electron)),
+        "wfs_dark_electrons": detector.dark_electrons(system.loop.frame_rate),
         "wfs_background_photons": wfs_background_photons(system, scenario),
     }
 

@@ -187,10 +187,6 @@ class Scenario:
         star = self.guide_star
         return star.magnitude if star.science_magnitude is None else star.science_magnitude
 
-    def sky_brightness(self, band: str) -> float | None:
-        """The sky's surface brightness in a band (mag / arcsec^2); None: not given."""
-        return self.sky.get(band)
-
     def check_vibrations(self, frame_rate: u.Quantity, where: str) -> None:
         """Refuse vibrations above half the frame rate: a loop sampling once a frame sees them
         aliased to other frequencies (both the budget's loop model and the simulation)."""

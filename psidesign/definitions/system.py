@@ -99,6 +99,10 @@ class WavefrontSensorDetector:
         """The read noise referred to the detected electrons: read_noise / gain."""
         return self.read_noise / self.gain
 
+    def dark_electrons(self, frame_rate: u.Quantity) -> float:
+        """Dark electrons per pixel in one frame at ``frame_rate``."""
+        return float((self.dark_current / frame_rate).to_value(u.electron))
+
 
 @dataclass(frozen=True)
 class WavefrontSensor:

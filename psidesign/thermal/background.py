@@ -79,7 +79,7 @@ def channel_light(system: System, scenario: Scenario, band_name: str, magnitude:
             diameter,
         )
         warm_optics, throughput = emission.photons_per_arcsec2, emission.throughput
-    sky_brightness = scenario.sky_brightness(band.name)
+    sky_brightness = scenario.sky.get(band.name)
     second = 1 * u.s
     sky = 0.0
     if sky_brightness is not None:  # photons / s from one arcsec^2 of sky
@@ -125,8 +125,7 @@ def effective_wfs_photons(system: System, scenario: Scenario, photons: float) ->
     if not scenario.detector_noise or detector is None:
         return photons
     faces, qe = system.wfs.pyramid_faces, detector.quantum_efficiency
-    frame = 1 / system.loop.frame_rate
-    dark = float((detector.dark_current * frame).to_value(u.electron))
+    dark = detector.dark_electrons(system.loop.frame_rate)
     per_pixel = qe * wfs_background_photons(system, scenario) + dark
     read = float(detector.effective_read_noise.to_value(u.electron))
     variance = detector.excess_noise_factor * (qe * photons + faces * per_pixel)

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import astropy.units as u
 import numpy as np
 
-from psidesign.errors import DesignError
 from psidesign.thermal.background import channel_light
+from psisim.config import require_for_detector_noise
 from psisim.optics import pupils
 from psisim.optics.science_camera import unaberrated_peak
 
@@ -88,19 +88,9 @@ def science_noise(system, scenario, config) -> ScienceNoise | None:
     if not scenario.detector_noise:
         return None
     science = system.science
-    missing = [
-        name
-        for name, value in (
-            ("[science] band", science.band),
-            ("[science.detector]", science.detector),
-        )
-        if value is None
-    ]
-    if missing:
-        raise DesignError(
-            f"{system.source}: scenario {scenario.name}'s noise = 'detector' needs "
-            f"{', '.join(missing)}"
-        )
+    require_for_detector_noise(
+        system, scenario, {"[science] band": science.band, "[science.detector]": science.detector}
+    )
     detector = science.detector
     light = channel_light(system, scenario, science.band, scenario.science_magnitude)
     grid = pupils.make_pupil_grid(config)
