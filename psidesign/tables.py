@@ -10,6 +10,7 @@ import html
 import io
 import json
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -93,9 +94,66 @@ def _table(columns: dict[str, Sequence[str]], right_aligned: Sequence[str] = ())
     return table
 
 
+#: The width a terminal table fits in: its columns wrap at spaces to fit (a word, a number, is
+#: never cut); the markdown, csv and json formats keep every cell on one line.
+TABLE_WIDTH = 100
+#: The narrowest a wrapped column is made (unless its longest word is wider).
+_NARROWEST = 12
+
+
 def _aligned(columns: dict[str, Sequence[str]], right_aligned: Sequence[str]) -> str:
-    table = _table(columns, right_aligned)
-    return "\n".join(table.pformat(max_lines=-1, max_width=-1, align=None))
+    """Columns as aligned text tables of at most `TABLE_WIDTH` characters where the words allow:
+    names, a rule of dashes, then the rows, the widest columns wrapped first. Columns too many to
+    fit even so are shown in blocks, one after the other, each with the leading text columns (the
+    rows' names) again."""
+    names = list(columns)
+    leading = names[: next((i for i, n in enumerate(names) if n in right_aligned), len(names))]
+    leading = leading[:-1] if leading == names else leading  # a table of text alone: one block
+    widths = {n: max([len(n), *(len(cell) for cell in columns[n])]) for n in names}
+    narrowest = {
+        n: max([min(_NARROWEST, widths[n]), *(len(w) for c in [n, *columns[n]] for w in c.split())])
+        for n in names
+    }
+    blocks, block = [], []
+    for name in (n for n in names if n not in leading):
+        if block and sum(narrowest[n] + 1 for n in [*leading, *block, name]) - 1 > TABLE_WIDTH:
+            blocks.append(block)
+            block = []
+        block.append(name)
+    blocks.append(block)
+    return "\n\n".join(
+        _aligned_block({n: columns[n] for n in [*leading, *block]}, right_aligned, narrowest)
+        for block in blocks
+    )
+
+
+def _aligned_block(columns: dict, right_aligned: Sequence[str], narrowest: dict) -> str:
+    names = list(columns)
+    widths = {n: max([len(n), *(len(cell) for cell in columns[n])]) for n in names}
+    while sum(widths.values()) + len(names) - 1 > TABLE_WIDTH:
+        widest = max((n for n in names if widths[n] > narrowest[n]), key=widths.get, default=None)
+        if widest is None:
+            break  # every column as narrow as its words: wider than asked, never cut
+        widths[widest] -= 1
+
+    def wrap(text: str, width: int) -> list[str]:
+        return textwrap.wrap(text, width, break_long_words=False, break_on_hyphens=False) or [""]
+
+    def lines(cells) -> list[str]:
+        wrapped = {n: wrap(cell, widths[n]) for n, cell in zip(names, cells, strict=True)}
+        return [
+            " ".join(
+                (parts[i] if i < len(parts) else "").rjust(widths[n])
+                if n in right_aligned
+                else (parts[i] if i < len(parts) else "").ljust(widths[n])
+                for n, parts in wrapped.items()
+            ).rstrip()
+            for i in range(max(len(parts) for parts in wrapped.values()))
+        ]
+
+    rule = " ".join("-" * widths[n] for n in names)
+    rows = [line for cells in zip(*columns.values(), strict=True) for line in lines(cells)]
+    return "\n".join([*lines(names), rule, *rows])
 
 
 def _markdown(columns: dict[str, Sequence[str]]) -> str:
@@ -233,9 +291,9 @@ def render_tables(tables: Sequence[Table], fmt: str) -> str:
     for table in tables:
         title = table.meta.get("title", "")
         if fmt == "table":
-            align = [">" if table[name].dtype.kind in "iuf" else "<" for name in table.colnames]
-            lines = table.pformat(max_lines=-1, max_width=-1, align=align)
-            blocks.append(title + "\n" + "\n".join(lines))
+            numbers = [name for name in table.colnames if table[name].dtype.kind in "iuf"]
+            heading = textwrap.fill(title, TABLE_WIDTH)
+            blocks.append(heading + "\n" + _aligned(formatted_columns(table), numbers))
         elif fmt == "markdown":
             blocks.append(f"**{title}**\n\n" + _markdown(formatted_columns(table)))
         elif fmt == "csv":
