@@ -64,6 +64,9 @@ from psidesign.errors import DesignError
 from psidesign.thermal.background import effective_wfs_photons
 from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 
+#: The name of the WFS's photon-noise term.
+NOISE_TERM = "WFS photon noise"
+
 
 @dataclass(frozen=True)
 class Term:
@@ -100,6 +103,34 @@ class ErrorBudget:
     photons_per_subaperture: float
     separation_lambda_d: np.ndarray
     contrast: np.ndarray
+
+    @property
+    def too_faint(self) -> str | None:
+        """Why the guide star is too faint for the loop to close, or None. The budget's terms
+        are linear: the pyramid's response to the residual and the noise's propagation through
+        the loop hold while the phase the WFS sees is well under a radian. Once the photon noise
+        alone is a radian at the WFS wavelength the sensor's signal is lost in it (fewer than
+        about 0.1 photon a sub-aperture and frame for PSI-Red at 1 kHz) and its terms mean
+        nothing."""
+        wfs = self.system.wfs
+        limit_nm = wfs.wavelength.to_value(u.nm) / (2 * math.pi)
+        noise = next(term.wfe_nm for term in self.terms if term.name == NOISE_TERM)
+        if noise <= limit_nm:
+            return None
+        return (
+            f"{wfs.band} = {self.magnitude:g} is too faint to close {self.system.name}'s loop at "
+            f"{self.system.loop.frame_rate.to_value(u.Hz):g} Hz: "
+            f"{self.photons_per_subaperture:.3g} photons per sub-aperture and frame leave "
+            f"{noise:.0f} nm of photon noise, over a radian at the "
+            f"{wfs.wavelength.to_value(u.um):g} um WFS wavelength ({limit_nm:.0f} nm), where the "
+            "budget's linear terms no longer hold"
+        )
+
+    def require_closed_loop(self) -> ErrorBudget:
+        """This budget, refused in one line (`DesignError`) when its star is `too_faint`."""
+        if self.too_faint is not None:
+            raise DesignError(self.too_faint)
+        return self
 
     @property
     def total_on_primary_nm(self) -> float:
@@ -362,7 +393,7 @@ def compute_budget(
             f"loop's noise transfer; von Karman L0 = {model.outer_scale:g} m",
         ),
         Term(
-            "WFS photon noise",
+            NOISE_TERM,
             math.sqrt(grid.integrate(noise)),
             f"sigma_g^2 d_s^2 / (4 pi^2 min(f, f_s)^2) over the controlled band x noise gain "
             f"{noise_gain:.3f}, the pyramid's response saturating above f_s = (pi/2) m/D = "

@@ -66,8 +66,8 @@ class GuideStar:
     """The natural guide star: its magnitude in the WFS band (Vega), and in the science band
     (absent: the WFS band's, as the paper assumes)."""
 
-    magnitude: float = spec("number")  # in the WFS band
-    science_magnitude: float | None = spec("number", None)
+    magnitude: float = spec("magnitude")  # in the WFS band
+    science_magnitude: float | None = spec("magnitude", None)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import astropy.units as u
 
 from psidesign.errors import DesignError
 from psidesign.thermal.emissivity import Emissivity
+from psidesign.thermal.photometry import MAGNITUDE_RANGE
 
 _UNIT_EXAMPLES = {
     "length": "'2700 mm'",
@@ -78,6 +79,12 @@ def parse_value(kind: str, value: Any, where: str, *, choices: tuple = (), infin
         if not numeric or not math.isfinite(value):
             raise DesignError(f"{where} = {value!r}: expected a finite number")
         return float(value)
+    if kind == "magnitude":
+        magnitude = parse_value("number", value, where)
+        low, high = MAGNITUDE_RANGE
+        if not low <= magnitude <= high:
+            raise DesignError(f"{where} = {value!r}: expected a magnitude from {low:g} to {high:g}")
+        return magnitude
     if kind == "flag":
         if not isinstance(value, bool):
             raise DesignError(f"{where} = {value!r}: expected true or false")

@@ -363,7 +363,7 @@ def build_report(
         comparison = astropy_table(comparison_table(compared))
     budget = []
     if scenario is not None:
-        errors = compute_budget(system, scenario)
+        errors = compute_budget(system, scenario).require_closed_loop()
         figures["budget"] = _image(
             "Error terms and the analytic raw contrast",
             lambda path: plot_error_budget(errors, path),

@@ -30,6 +30,11 @@ class PhotometricBand:
         return self.wavelength_max - self.wavelength_min
 
 
+#: Magnitudes a guide star may have: brighter than -2 no wavefront sensor looks at a star without
+#: attenuating it, and at 25 a 30 m telescope collects a few photons a second in H (the range
+#: issue 27 asks for); outside it the photon counts, and so the budgets, are nonsense.
+MAGNITUDE_RANGE = (-2.0, 25.0)
+
 PHOTOMETRIC_BANDS = {
     band.name: band
     for band in (

@@ -29,6 +29,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
+from psidesign.budget.error_budget import NOISE_TERM
 from psisim.disturbances.atmosphere import remove_modes
 
 #: The terms, in the order the budget lists them, with the budget's term names.
@@ -36,7 +37,7 @@ TERMS = {
     "fitting": "DM fitting",
     "servo_lag": "servo-lag",
     "aliasing": "WFS aliasing",
-    "noise": "WFS photon noise",
+    "noise": NOISE_TERM,
 }
 
 
