@@ -75,11 +75,20 @@ def test_the_three_sided_pyramid_corrects_keck_as_well_as_the_four_sided(keck_on
     assert keck_one_second[3][0] == pytest.approx(keck_one_second[4][0], abs=0.02)
 
 
+@pytest.mark.slow
 def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp_path):
-    """Issue 18: tip/tilt kept in the turbulence of a small Keck II (16 actuators, 32 px, 1 s,
-    bright star). The DM loop removes the slopes' means and leaves tip/tilt; a tip/tilt mirror on
-    its own integrator (gain 0.5, `[tip_tilt]`) reading those means takes most of it out, and
-    the residual comes back near that of turbulence without tip/tilt."""
+    """Issue 18: tip/tilt kept in the turbulence of a small Keck II (16 actuators, 32 px, its
+    optics at 2x as the definition's, 1 s, bright star). The DM loop removes the slopes' means
+    and leaves tip/tilt; a tip/tilt mirror on its own integrator (gain 0.5, `[tip_tilt]`) reading
+    those means takes most of it out, and the residual comes back near that of turbulence
+    without tip/tilt.
+
+    Measured over seeds 1-8 and 2020 (the scenario's) on an AMD EPYC (issue 27): the DM-only
+    tip/tilt over the last 0.8 s is 2.5-12x the loop's (the loop's is 12-19 nm; the DM's
+    43-160 nm, as much as that second's turbulence had), its image motion 5.6-126x in variance,
+    and the residual with the loop 0.93-0.99x that of turbulence without tip/tilt. The margins
+    below are wider than those spreads. Not asserted: that the total residual falls by a fixed
+    fraction (0.61-0.96x of the DM-only run's, whatever tip/tilt the second happened to have)."""
     small = [
         "dm.actuators_across=16",
         "wfs.pupil_px=32",
@@ -108,12 +117,11 @@ def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp
                     on_sky.append(frame["tip_mas"] ** 2 + frame["tilt_mas"] ** 2)
         return len(engine.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe), on_sky
 
-    loops, dm_only_tip_tilt, dm_only_wfe, dm_only_sky = run([kept])
+    loops, dm_only_tip_tilt, _, dm_only_sky = run([kept])
     assert loops == 1
     loops, with_loop_tip_tilt, with_loop_wfe, with_loop_sky = run([kept, "tip_tilt.gain=0.5"])
     assert loops == 2
     _, _, removed_wfe, _ = run([])
-    assert np.mean(with_loop_sky) < np.mean(dm_only_sky) / 2.5**2  # the telemetry says so too
-    assert with_loop_tip_tilt < dm_only_tip_tilt / 2.5
-    assert with_loop_wfe < 0.8 * dm_only_wfe
+    assert with_loop_tip_tilt < dm_only_tip_tilt / 2
+    assert np.mean(with_loop_sky) < np.mean(dm_only_sky) / 2**2  # the telemetry says so too
     assert with_loop_wfe == pytest.approx(removed_wfe, rel=0.15)
