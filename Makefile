@@ -15,7 +15,8 @@ $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check pip==26.3
 	$(BIN)/python -m pip install --quiet -r requirements.lock
-	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	# PYTHONWARNINGS: setuptools' notice that every editable install prints is not the user's.
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
 # Test-only dependencies (VIP-HCI for the contrast cross-check): heavy, so not part of `make run`.
@@ -28,7 +29,9 @@ $(TEST_STAMP): $(STAMP) requirements-test.lock
 run: $(STAMP)
 	mkdir -p $(OUT)
 	$(if $(FORCE),rm -rf $(KECK_RUN))
-	$(BIN)/psisim run --system keck2 --duration 18 --out $(KECK_RUN) --reuse
+	$(BIN)/psisim run --system keck2 --duration 18 --out $(KECK_RUN) --reuse || { status=$$?; \
+	    [ $$status -ne 2 ] || echo "make: make run FORCE=1 removes $(KECK_RUN) and simulates afresh" >&2; \
+	    exit $$status; }
 	$(BIN)/psidesign report --system psi-red --run $(KECK_RUN) --out $(REPORT)
 
 lint: $(STAMP)

@@ -29,17 +29,18 @@ def command_parser(prog: str, description: str, version: str):
     return parser, commands
 
 
-def guarded(prog: str, command: Callable[[], int], interrupted: str = "") -> int:
+def guarded(prog: str, command: Callable[[], int], interrupted: Callable[[], str] = str) -> int:
     """Run a command as both command lines do: bad input (`DesignError`) one line on stderr and
-    status 2; Ctrl-C one line (``interrupted`` adds a hint) and 130; a reader that closed the pipe
-    (``| head``) no traceback, status 1 (Python's recipe, docs of `signal`: SIGPIPE)."""
+    status 2; Ctrl-C one line (``interrupted()`` adds a hint, asked then) and 130; a reader that
+    closed the pipe (``| head``) no traceback, status 1 (Python's recipe, docs of `signal`:
+    SIGPIPE)."""
     try:
         return command()
     except DesignError as error:
         print(f"{prog}: {' '.join(str(error).split())}", file=sys.stderr)  # one line, always
         return 2
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted{interrupted}", file=sys.stderr)
+        print(f"{prog}: interrupted{interrupted()}", file=sys.stderr)
         return 130
     except BrokenPipeError:
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -91,7 +92,10 @@ def system_overrides_only(command: str, overrides: list[str]) -> list[str]:
 def _relay(args: argparse.Namespace) -> str:
     from psidesign.definitions.system import load_system
     from psidesign.first_order.design import design_first_order, relay_json_extra, relay_rows
+    from psidesign.report.plots import figure_format
 
+    if args.plot:
+        figure_format(args.plot, "--plot")  # before anything is computed
     system = load_system(args.system, system_overrides_only("relay", args.overrides))
     design = design_first_order(system)
     args.failed_requirements = [check.name for check in design.requirements if not check.passed]
@@ -109,9 +113,10 @@ def _relay(args: argparse.Namespace) -> str:
             )
         from psidesign.report.plots import plot_detector_layouts
 
-        plot_detector_layouts(
+        drawn = plot_detector_layouts(
             design.wfs.layouts, f"{system.name}: WFS pupils on the detector", args.plot
         )
+        print(f"psidesign: the WFS pupils drawn into {drawn}", file=sys.stderr)
     return output
 
 
@@ -164,7 +169,7 @@ def _budget(args: argparse.Namespace) -> str:
     system_overrides, scenario_overrides = split_overrides(args.overrides)
     system = load_system(args.system, system_overrides)
     scenario = scenario_for(system, args.scenario, scenario_overrides)
-    budget = compute_budget(system, scenario, args.magnitude)
+    budget = compute_budget(system, scenario, args.magnitude).require_closed_loop()
     if args.format == "json":
         return json.dumps(budget_json(budget), indent=2, allow_nan=False)
     return render_tables(budget_tables(budget), args.format)
@@ -182,6 +187,16 @@ def _report(args: argparse.Namespace) -> str:
     )
     path = write_report(args.out, document)
     return f"{path}: design report of {raw['name']} ({counted(len(args.runs), 'run')})"
+
+
+def _magnitude(text: str) -> float:
+    """A guide star's magnitude, in `psidesign.thermal.photometry.MAGNITUDE_RANGE`."""
+    from psidesign.definitions.values import parse_value
+
+    try:
+        return parse_value("magnitude", _finite_number(text), text)
+    except DesignError as error:
+        raise argparse.ArgumentTypeError(str(error).partition(": ")[2]) from None
 
 
 def _finite_number(text: str) -> float:
@@ -205,7 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
     relay.add_argument(
         "--format", choices=FORMATS, default="table", help="output format (default: table)"
     )
-    relay.add_argument("--plot", metavar="FILE.png", help="draw the WFS pupils on the detector")
+    relay.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="also draw the WFS pupils on the detector into FILE (.png, .pdf or .svg)",
+    )
     relay.add_argument(
         "--check",
         action="store_true",
@@ -249,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     budget.add_argument(
         "--magnitude",
-        type=_finite_number,
+        type=_magnitude,
         metavar="MAG",
         help="guide-star magnitude in the WFS band (default: the definition's scenario)",
     )

@@ -35,12 +35,13 @@ ESTIMATE_STEPS = 10
 
 def _announce(config, engine_type, out, timed: bool) -> None:
     """What a run is about to cost, before anything is built: its steps and memory (and, when
-    its steps are timed here, when the wall time will be estimated)."""
+    its steps are timed here, when the wall time will be estimated); ``out`` None: a dry run."""
     gib = engine_type.estimate_memory_bytes(config) / 1024**3
     when = f"; wall time estimated after the first {2 * ESTIMATE_STEPS} steps" if timed else ""
+    where = "a dry run, timing a few steps" if out is None else f"into {out}"
     print(
         f"psisim: {config.system} in {config.scenario}: {config.steps:,} steps "
-        f"({config.duration:g} s at {config.frame_rate:g} Hz) into {out}; memory about "
+        f"({config.duration:g} s at {config.frame_rate:g} Hz), {where}; memory about "
         f"{gib:.1f} GiB per engine{when}",
         file=sys.stderr,
         flush=True,
@@ -53,24 +54,50 @@ def _warn(config) -> None:
         print(f"psisim: warning: {warning}", file=sys.stderr)
 
 
-def _dry_run(config, engine_type, store, out) -> int:
+def _dry_run(config, engine_type, store) -> int:
     """Build the engine (calibrating it if the store lacks it), time a few steps, print what the
-    run would cost, write nothing to the run folder."""
+    run would cost; write no run folder."""
     from psisim.progress import duration_text, peak_memory_gib
     from psisim.studies.bench import time_steps
 
-    update, close = _progress_bar(None, "calibration", "actuator")
-    engine = engine_type(config, store, progress=update)
-    close()
+    _announce(config, engine_type, None, timed=False)
+    _warn(config)
+    engine = _engine(engine_type, config, store)
     step_s, _ = time_steps(engine, ESTIMATE_STEPS)
     print(
-        f"{out}: {config.steps:,} steps of {config.system} in {config.scenario} at "
+        f"{config.steps:,} steps of {config.system} in {config.scenario} at "
         f"{step_s:.3g} s a step (median of {ESTIMATE_STEPS}): about "
         f"{duration_text(config.steps * step_s)} of wall time; peak memory "
         f"{peak_memory_gib():.1f} GiB (estimate "
-        f"{engine_type.estimate_memory_bytes(config) / 1024**3:.1f} GiB); nothing written"
+        f"{engine_type.estimate_memory_bytes(config) / 1024**3:.1f} GiB); no run written"
     )
     return 0
+
+
+def _engine(engine_type, config, store, name: str | None = None):
+    """The engine of ``config``, its calibration from ``store`` or made now (saying so first,
+    with its progress and the time it has left)."""
+    if not store.holds(engine_type.store_key(config)):
+        print(
+            f"psisim: {store.root} holds no calibration of this configuration: making it "
+            "first (progress and time left follow)",
+            file=sys.stderr,
+            flush=True,
+        )
+    update, close = _progress_bar(None, f"{config.system} calibration", "actuator")
+    try:
+        return engine_type(config, store, progress=update)
+    finally:
+        close()
+
+
+def _store(args):
+    """The calibration store of ``--calibration-dir`` (else $PSISIM_CALIBRATION_DIR, else the
+    user's cache), refused in one line before anything is computed when it cannot be written."""
+    from psidesign.files import writable_folder
+    from psisim.control.calibration import CalibrationStore, store_location
+
+    return CalibrationStore(writable_folder(*store_location(args.calibration_dir)))
 
 
 def definition_of(args, scenario=None):
@@ -116,15 +143,16 @@ def _add_format(parser: argparse.ArgumentParser, choices=("table", "json"), note
 
 
 def _run(args: argparse.Namespace) -> int:
-    from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.engines.engine import engine_class
-    from psisim.products.run import Run, command_line
+    from psisim.products.run import Run, command_line, loop_warning
 
-    run = Run(args.out)
     if args.dry_run and (args.resume or args.reuse or args.segments):
         raise DesignError(
             "--dry-run estimates a new run: it takes no --resume, --reuse, --segments"
         )
+    if args.out is None and not args.dry_run:
+        raise DesignError("--out DIR: a run needs a folder to write into (--dry-run needs none)")
+    run = Run(args.out) if args.out is not None else None
     kept = run.record if args.reuse and not args.resume else None
     if kept is not None:
         from psisim.config import simulation_config
@@ -135,12 +163,13 @@ def _run(args: argparse.Namespace) -> int:
         if kept.get("config_hash") != wanted.config_hash:
             raise DesignError(
                 f"--reuse: {run.folder} holds a run of another configuration; remove it to start "
-                "afresh (make run FORCE=1)"
+                "afresh"
             )
         if kept["status"] == "complete":
             print(f"{args.out}: the complete run of this configuration is kept as it is")
             return 0
         args.resume = True  # the same configuration, interrupted: go on with it
+    store = _store(args)
     if args.resume:
         config = run.prepare(None, args.engine, command_line(), resume=True)
         segments = _segmenting(config, run.record, args)
@@ -151,19 +180,15 @@ def _run(args: argparse.Namespace) -> int:
         config = simulation_config(system, scenario, args.duration, args.seed)
         engine_class(args.engine).check_memory(config)  # before anything is written or built
         if args.dry_run:
-            _warn(config)
-            store = CalibrationStore(args.calibration_dir or default_store_path())
-            return _dry_run(config, engine_class(args.engine), store, args.out)
+            return _dry_run(config, engine_class(args.engine), store)
         segments = _segmenting(config, {}, args)
-        _announce(config, engine_class(args.engine), args.out, timed=segments is None)
-        _warn(config)
+        store.holds(engine_class(args.engine).store_key(config))  # a damaged one refused now
         config = run.prepare(
             config, args.engine, command_line(), resume=False, definition=definition
         )
-    store = CalibrationStore(args.calibration_dir or default_store_path())
-    update, close = _progress_bar(None, "calibration", "actuator")
-    engine = engine_class(record_engine(run, args))(config, store, progress=update)
-    close()
+        _announce(config, engine_class(args.engine), args.out, timed=segments is None)
+        _warn(config)
+    engine = _engine(engine_class(record_engine(run, args)), config, store)
     if segments is not None:
         from psisim.studies.segments import execute_segmented
         from psisim.studies.sweep import dask_client
@@ -188,13 +213,9 @@ def _run(args: argparse.Namespace) -> int:
         f"{args.out}: {config.steps} steps of {config.system} in {config.scenario} "
         f"({record['wall_time_s']:.1f} s wall time)"
     )
-    loop = record["loop"]
-    if loop["diverged"]:
-        print(
-            f"psisim: warning: the loop diverged: residual WFE {loop['wfe_nm_best_tenth']:.0f} nm "
-            f"at best, {loop['wfe_nm_last_tenth']:.0f} nm in the last tenth of the run",
-            file=sys.stderr,
-        )
+    warning = loop_warning(record["loop"])
+    if warning is not None:
+        print(f"psisim: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -246,7 +267,7 @@ def _bench(args: argparse.Namespace) -> int:
     store = CalibrationStore(default_store_path())
     # The stored calibration when there is one; otherwise a zero reconstructor of the full size,
     # which costs the same per step.
-    calibrated = store.path("reconstructor", f"fast-{config.calibration_key}").exists()
+    calibrated = store.holds(FastEngine.store_key(config))
     fast = FastEngine(config, store, calibrated=calibrated)
     fast_step, stages = time_steps(fast, args.steps)
     floor_fft = fft_floor(fast)
@@ -285,13 +306,14 @@ def _bench(args: argparse.Namespace) -> int:
     )
     rows = [
         ("fast step", fast_step),
+        *((f"  {name}", value) for name, value in stages.items()),
         ("floor", result["floor_step_s"]),
-        ("  floor FFTs", floor_fft),
-        ("  floor reconstructor", floor_reconstructor),
+        ("  FFTs", floor_fft),
+        ("  reconstructor", floor_reconstructor),
     ]
     if args.reference:
         rows.append(("reference step", result["reference_step_s"]))
-    rows += [(f"  fast {name}", value) for name, value in stages.items()]
+    print(f"{'':<22} {'per step':>13}")
     for name, value in rows:
         print(f"{name:<22} {1e3 * value:10.2f} ms")
     if args.reference:
@@ -305,20 +327,15 @@ def _calibrate(args: argparse.Namespace) -> int:
     import json
     import time
 
-    from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.engines.engine import engine_class
     from psisim.progress import peak_memory_gib
 
     config = simulation_config_of(args)
     engine_type = engine_class(args.engine)
     engine_type.check_memory(config)
-    store = CalibrationStore(args.calibration_dir or default_store_path())
-    update, close = _progress_bar(None, f"{config.system} calibration", "actuator")
+    store = _store(args)
     start = time.perf_counter()
-    try:
-        engine = engine_type(config, store, progress=update)
-    finally:
-        close()
+    engine = _engine(engine_type, config, store)
     result = {
         "system": config.system,
         "engine": engine.name,
@@ -348,26 +365,30 @@ def _run_label(images) -> str:
     )
 
 
-def _warn_if_diverged(images) -> None:
-    if images.loop_diverged:
-        print(
-            f"psisim: warning: the loop of {images.folder} diverged; its contrast is not a "
-            "prediction",
-            file=sys.stderr,
-        )
+def _warn_of_loop(images) -> None:
+    """The run's loop-health warning (`psisim.products.run.loop_warning`), if any, on stderr."""
+    from psisim.products.run import loop_warning
+
+    warning = loop_warning(images.record.get("loop"))
+    if warning is not None:
+        print(f"psisim: warning: {images.folder}: {warning}", file=sys.stderr)
 
 
 def _contrast(args: argparse.Namespace) -> int:
     import json
 
+    from psidesign.report.plots import figure_format
     from psisim.products.exposures import contrast_of_run
 
+    if args.plot:
+        figure_format(args.plot, "--plot")  # before the curves are computed
     curve, exposures, images = contrast_of_run(args.run_dir, args.exposure, args.noise)
-    _warn_if_diverged(images)
+    _warn_of_loop(images)
     if args.plot:
         from psisim.products.figures import plot_contrast
 
-        plot_contrast({_run_label(images): curve}, args.plot, title=str(images.folder))
+        drawn = plot_contrast({_run_label(images): curve}, args.plot, title=str(images.folder))
+        print(f"psisim: the curves drawn into {drawn}", file=sys.stderr)
     document = curve.to_dict()
     if args.format == "json":
         print(json.dumps(document, indent=2))
@@ -399,14 +420,14 @@ def _contrast(args: argparse.Namespace) -> int:
 def _figures(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from psidesign.files import written_together
+    from psidesign.files import writable_folder, written_together
     from psisim.products.exposures import contrast_of_images, read_run_images
     from psisim.products.figures import plot_contrast, plot_snapshot, plot_telemetry
 
     runs = [read_run_images(folder) for folder in args.run_dirs]
     first, title = runs[0], _run_label(runs[0])
     out = Path(args.out) if args.out else first.folder / "figures"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    writable_folder(out.parent, f"--out {out}: its folder")  # made, as a run's --out is
     with written_together(out) as drawn:  # a run's file failing to read part-way loses nothing
         names = [
             plot_snapshot(first.folder, drawn / "snapshot.png", title).name,
@@ -414,7 +435,7 @@ def _figures(args: argparse.Namespace) -> int:
         ]
         curves = {}
         for images in runs:
-            _warn_if_diverged(images)
+            _warn_of_loop(images)
             curves[_run_label(images)] = contrast_of_images(images, args.exposure)[0]
         first_curve = dict(list(curves.items())[:1])
         names.append(plot_contrast(first_curve, drawn / "contrast.png", title).name)
@@ -434,18 +455,19 @@ def _breakdown(args: argparse.Namespace) -> int:
 
     from psidesign.budget.error_budget import compute_budget
     from psisim.config import simulation_config
-    from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.engines.engine import engine_class
     from psisim.studies.breakdown import breakdown, budget_terms
 
     system, scenario, _ = definition_of(args, args.scenario)
     config = simulation_config(system, scenario, args.duration)
     burn_in = round(args.burn_in * config.frame_rate)
+    if args.burn_in < 0:
+        raise DesignError(f"--burn-in {args.burn_in:g}: expected zero or more seconds")
     if burn_in >= config.steps:
         raise DesignError(
             f"--burn-in {args.burn_in:g} s: leaves none of the {config.duration:g} s to measure"
         )
-    store = CalibrationStore(args.calibration_dir or default_store_path())
+    store = _store(args)
     terms = breakdown(
         config,
         store,
@@ -461,12 +483,14 @@ def _breakdown(args: argparse.Namespace) -> int:
         return 0
     print(
         f"{config.system} in {config.scenario}: {config.duration:g} s, the first "
-        f"{args.burn_in:g} s left out; simulated (variants of one run) against the budget [nm]"
+        f"{args.burn_in:g} s left out; simulated (variants of one run) against the budget"
     )
+    print(f"  {'term':10} {'simulated':>10} {'budget':>10}")
+    print(f"  {'-' * 10} {'-' * 10} {'-' * 10}")
     for key in ("fitting", "servo_lag", "aliasing", "noise", "other", "total"):
         simulated, budgeted = result[f"{key}_nm"], result[f"budget_{key}_nm"]
-        print(f"  {key.replace('_', '-'):10} {simulated:8.1f} {budgeted:8.1f}")
-    print(f"  {'simulated':10} {result['simulated_nm']:8.1f}")
+        print(f"  {key.replace('_', '-'):10} {simulated:7.1f} nm {budgeted:7.1f} nm")
+    print(f"  {'the run':10} {result['simulated_nm']:7.1f} nm")
     return 0
 
 
@@ -525,8 +549,8 @@ def _tune_piston(args: argparse.Namespace) -> int:
     from psidesign.definitions.documents import split_overrides
     from psidesign.definitions.scenario import scenario_for
     from psidesign.definitions.system import load_system
+    from psidesign.files import writable_folder
     from psisim.config import simulation_config
-    from psisim.control.calibration import CalibrationStore, default_store_path
     from psisim.studies.piston_tuning import best_point, read_reference_curve, tune_piston
 
     reference = read_reference_curve(args.reference)
@@ -543,7 +567,10 @@ def _tune_piston(args: argparse.Namespace) -> int:
         scenario = scenario_for(system, args.scenario, [*scenario_overrides, piston])
         return simulation_config(system, scenario, args.duration, args.seed)
 
-    store = CalibrationStore(args.calibration_dir or default_store_path())
+    for piston_nm in grid:  # a bad --duration or --seed is refused before a folder is made
+        make_config(piston_nm)
+    store = _store(args)
+    writable_folder(args.out, "--out")
     points = tune_piston(
         make_config, reference, grid, args.out, store, args.exposure, tuple(limits)
     )
@@ -568,12 +595,12 @@ def _tune_piston(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from psisim.control.calibration import default_store_path
+    from psidesign.files import writable_folder
     from psisim.studies.sweep import dask_client, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)  # every point checked before a cluster starts
-    out = Path(args.out or Path("sweeps") / sweep.name)
-    store = args.calibration_dir or default_store_path()
+    store = _store(args).root
+    out = writable_folder(args.out or Path("sweeps") / sweep.name, "--out")
     with dask_client(args.scheduler, args.workers) as client:
         print(
             f"{sweep.name}: {len(sweep.points)} points; Dask dashboard {client.dashboard_link}",
@@ -599,7 +626,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="built-in scenario or path (default: the system's own)",
     )
     run.add_argument("--duration", type=float, metavar="SECONDS", help="override the scenario's")
-    run.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    run.add_argument("--out", metavar="DIR", help="run folder (not for --dry-run)")
     run.add_argument("--seed", type=int, metavar="N", help="override the scenario's seed")
     run.add_argument(
         "--engine",
@@ -612,7 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--dry-run",
         action="store_true",
         help="time a few steps (calibrating first if the store lacks it) and print the run's "
-        "wall time and memory; write nothing to --out",
+        "wall time and memory; no run is written (no --out needed)",
     )
     run.add_argument(
         "--reuse",
@@ -679,7 +706,9 @@ def build_parser() -> argparse.ArgumentParser:
     contrast.add_argument("run_dir", metavar="RUN_DIR", help="a complete run folder")
     contrast.add_argument("--exposure", type=float, metavar="SECONDS", help=exposure_help)
     _add_format(contrast, ("table", "json", "csv"))
-    contrast.add_argument("--plot", metavar="FILE", help="also draw the curves into a PNG")
+    contrast.add_argument(
+        "--plot", metavar="FILE", help="also draw the curves into FILE (.png, .pdf or .svg)"
+    )
     contrast.add_argument(
         "--noise",
         choices=NOISE_MODELS,
@@ -821,14 +850,20 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``psisim``; bad input prints one line on stderr and returns 2."""
     args = build_parser().parse_args(argv)
-    hint = f"; continue with --resume --out {args.out}" if args.run is _run else ""
 
     def command() -> int:
         status = args.run(args)
         sys.stdout.flush()  # a closed pipe shows here, inside the guard
         return status
 
-    return guarded("psisim", command, hint)
+    def resumable() -> str:
+        """Ctrl-C's hint: how to go on, where a run was started in a folder."""
+        started = args.run is _run and args.out is not None and not args.dry_run
+        if started and (Path(args.out) / "run.json").is_file():
+            return f"; continue with --resume --out {args.out}"
+        return ""
+
+    return guarded("psisim", command, resumable)
 
 
 if __name__ == "__main__":

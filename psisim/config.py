@@ -267,6 +267,8 @@ def simulation_config(
         ]
     if missing:
         raise DesignError(f"{system.source}: a simulation needs {', '.join(missing)}")
+    if seed is not None and seed < 0:  # numpy's seeds are whole numbers of 0 or more
+        raise DesignError(f"--seed {seed}: expected a whole number of 0 or more")
     duration_s = float(scenario.duration.to_value(u.s)) if duration is None else float(duration)
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise DesignError(f"--duration {duration}: expected a positive number of seconds")

@@ -45,8 +45,11 @@ class Progress:
         self._bar = self._start = None
         self._first = self._last_line = self._last_done = 0
 
-    def update(self, count: int) -> None:
-        """``count`` more units done (the first call may pass the units already done before)."""
+    def update(self, count: int, total: int | None = None) -> None:
+        """``count`` more units done (the first call may pass the units already done before);
+        ``total``, the whole work where it is known only once the work has begun."""
+        if total is not None and self._start is None:
+            self.total = total
         self.done += count
         if self._start is None:  # the rate counts from here: the first units are its start
             self._begin()

@@ -21,7 +21,7 @@ from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
 from psisim.products.contrast import aperture_flux, contrast_curve, star_position
 from psisim.products.exposures import read_run_images, sum_exposures
-from psisim.products.run import loop_health, simulate
+from psisim.products.run import loop_health, loop_warning, simulate
 
 SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
 SMALL_ARGS = [arg for item in SMALL for arg in ("--set", item)]
@@ -305,6 +305,38 @@ def test_loop_health_flags_a_growing_residual_and_not_a_converged_one(run_dir):
     assert health["wfe_nm_last_tenth"] > 10000
     record = json.loads((run_dir / "run.json").read_text())
     assert record["loop"]["diverged"] is False  # the small test configuration is stable
+
+
+def test_loop_health_flags_a_residual_that_steps_up_and_not_one_that_swings():
+    """Issue 27's Keck II run at 1x optics: about 180 nm, then about 300 nm from t = 4.7 s of
+    18 s, never twice its best, so not 'diverged' but a loop in two states; a residual that
+    swings by +-15% about its mean is neither."""
+    rng, time = np.random.default_rng(27), np.arange(18000) / 1000
+    stepped = np.where(time < 4.7, 180.0, 300.0) + rng.normal(0, 10, time.size)
+    health = loop_health(stepped)
+    assert health["rose"] and not health["diverged"]
+    assert "the residual rose" in loop_warning(health) and "1.6" in loop_warning(health)
+    swinging = 180 * (1 + 0.15 * np.sin(2 * np.pi * time / 3)) + rng.normal(0, 10, time.size)
+    assert not loop_health(swinging)["rose"] and loop_warning(loop_health(swinging)) is None
+    before = {k: v for k, v in health.items() if k != "rose"}  # a record made before the check
+    assert loop_warning(before) == loop_warning(health)
+    assert "diverged" in loop_warning(loop_health(np.linspace(150, 1000, 2000)))
+
+
+def test_a_run_whose_residual_rose_says_so_in_its_section_and_commands(run_dir, tmp_path, run_cli):
+    import shutil
+
+    from psisim.products.report_section import write_report_section
+
+    copy = tmp_path / "rose"
+    shutil.copytree(run_dir, copy)
+    record = json.loads((copy / "run.json").read_text())
+    record["loop"] |= {"rose": True, "wfe_nm_last_tenth": 1.5 * record["loop"]["wfe_nm_best_tenth"]}
+    (copy / "run.json").write_text(json.dumps(record))
+    section = json.loads(write_report_section(copy).read_text())
+    assert any("the residual rose" in warning for warning in section["warnings"])
+    result = run_cli("psisim", "contrast", str(copy), "--format", "json")
+    assert result.returncode == 0 and "the residual rose" in result.stderr
 
 
 def test_contrast_of_a_diverged_run_says_so(run_dir, tmp_path, run_cli):

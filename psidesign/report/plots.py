@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from psidesign.errors import DesignError
 from psidesign.files import write_atomically
 from psidesign.first_order.wfs import PupilLayout
 
@@ -18,16 +19,35 @@ def pyplot():
     return plt
 
 
-def save_png(figure, path: str | Path) -> Path:
-    """Save a figure as a PNG atomically (110 dpi) and close it."""
+#: The formats a figure is written in, named by the file's extension (matplotlib's own).
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
+def figure_format(path: str | Path, option: str = "figure") -> str:
+    """The format a figure file's extension names, refused in one line (`DesignError`) when it
+    is none of `FIGURE_FORMATS`: to be checked before the work whose figure it is."""
+    kind = Path(path).suffix.lower().lstrip(".")
+    if kind not in FIGURE_FORMATS:
+        raise DesignError(
+            f"{option} {path}: a figure is written as {', '.join('.' + f for f in FIGURE_FORMATS)}"
+            " (the extension names the format)"
+        )
+    return kind
+
+
+def save_figure(figure, path: str | Path) -> Path:
+    """Save a figure atomically in the format its extension names (PNG at 110 dpi) and close
+    it."""
     try:
-        return write_atomically(path, lambda tmp: figure.savefig(tmp, format="png", dpi=110))
+        kind = figure_format(path)
+        return write_atomically(path, lambda tmp: figure.savefig(tmp, format=kind, dpi=110))
     finally:
         pyplot().close(figure)
 
 
 def plot_detector_layouts(layouts: dict[int, PupilLayout], title: str, path: str | Path) -> Path:
-    """Draw the pupil images of each pyramid layout on the detector and save a PNG atomically."""
+    """Draw the pupil images of each pyramid layout on the detector and save the figure
+    atomically (`save_figure`)."""
     plt = pyplot()
     from matplotlib.patches import Circle, Rectangle
 
@@ -54,7 +74,7 @@ def plot_detector_layouts(layouts: dict[int, PupilLayout], title: str, path: str
             fontsize=9,
         )
     figure.suptitle(title)
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def plot_warm_optics(analyses, path: str | Path) -> Path:
@@ -88,7 +108,7 @@ def plot_warm_optics(analyses, path: str | Path) -> Path:
         )
     right.set_ylim(0, 1.05)
     right.set_ylabel("throughput of the warm surfaces")
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def plot_error_budget(budget, path: str | Path) -> Path:
@@ -109,4 +129,4 @@ def plot_error_budget(budget, path: str | Path) -> Path:
     right.set_ylabel("analytic raw contrast")
     right.grid(True, which="both", alpha=0.3)
     figure.suptitle(f"{budget.system.name} in {budget.scenario.name}", fontsize=10)
-    return save_png(figure, path)
+    return save_figure(figure, path)

@@ -16,17 +16,39 @@ calibration_key`), written atomically and reused by every run with the same key.
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 
 import hcipy
 import numpy as np
 
+from psidesign.errors import DesignError
 from psidesign.files import write_atomically
+
+STORE_VARIABLE = "PSISIM_CALIBRATION_DIR"
+
+
+def store_location(given: str | os.PathLike | None = None) -> tuple[Path, str]:
+    """Where the calibration store is, and what said so (for messages): ``given`` (the
+    ``--calibration-dir`` option), else ``$PSISIM_CALIBRATION_DIR``, else
+    ``~/.cache/psisim/calibration``."""
+    if given:
+        return Path(given), "--calibration-dir"
+    if os.environ.get(STORE_VARIABLE):
+        return Path(os.environ[STORE_VARIABLE]), f"${STORE_VARIABLE}"
+    return Path.home() / ".cache/psisim/calibration", "the calibration store"
 
 
 def default_store_path() -> Path:
     """``$PSISIM_CALIBRATION_DIR``, else ``~/.cache/psisim/calibration``."""
-    return Path(os.environ.get("PSISIM_CALIBRATION_DIR", Path.home() / ".cache/psisim/calibration"))
+    return store_location()[0]
+
+
+def _damaged(path: Path, error: Exception) -> DesignError:
+    return DesignError(
+        f"{path}: a damaged calibration product ({type(error).__name__}: {error}); remove it "
+        "and the next run measures it again"
+    )
 
 
 class CalibrationStore:
@@ -38,12 +60,31 @@ class CalibrationStore:
     def path(self, kind: str, key: str) -> Path:
         return self.root / kind / f"{key}.npz"
 
+    def holds(self, key: str) -> bool:
+        """Whether the store has the reconstructor of ``key`` (a run of it calibrates nothing);
+        one cut short is refused in one line, read no further than its zip directory (which a
+        truncated file lacks), so that a run is refused before it starts."""
+        path = self.path("reconstructor", key)
+        if not path.exists():
+            return False
+        try:
+            zipfile.ZipFile(path).close()
+        except (OSError, zipfile.BadZipFile) as error:
+            raise _damaged(path, error) from None
+        return True
+
     def load(self, kind: str, key: str) -> dict | None:
+        """The arrays of a product, None when the store lacks it; a damaged one is refused in
+        one line naming it, since only a crash of the disk or a hand can damage a file that is
+        written atomically."""
         path = self.path(kind, key)
         if not path.exists():
             return None
-        with np.load(path) as data:
-            return {name: data[name] for name in data.files}
+        try:
+            with np.load(path) as data:
+                return {name: data[name] for name in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+            raise _damaged(path, error) from None
 
     def save(self, kind: str, key: str, **arrays) -> Path:
         path = self.path(kind, key)
@@ -93,7 +134,7 @@ def measure_interaction_matrix(columns, actuators: int, batches, progress=None) 
         The actuator indices measured together, covering every actuator once; each actuator is
         still measured on its own, so batching changes the speed, not the result.
     progress : callable, optional
-        Called with the number of actuators done after each batch.
+        Called with the number of actuators done after each batch, and the number in all.
     """
     matrix = None
     for indices in batches:
@@ -102,7 +143,7 @@ def measure_interaction_matrix(columns, actuators: int, batches, progress=None) 
             matrix = np.empty((part.shape[0], actuators), dtype=np.float32)
         matrix[:, indices] = part
         if progress is not None:
-            progress(len(indices))
+            progress(len(indices), actuators)
     return matrix
 
 

@@ -131,9 +131,7 @@ class Engine:
         self.influence = self.deformable_mirror.influence_functions.transformation_matrix.tocsr()
         self.estimator = PyramidEstimator(config)
         self._build_optics()
-        self.calibration_key = dataclasses.replace(
-            config, interaction=self.interaction_method
-        ).calibration_key
+        self.calibration_key = self.calibration_key_of(config)
         if calibrated:
             matrix, self.estimator.reference_slopes, self.calibration_reused = calibrate(
                 self.interaction_columns,
@@ -224,6 +222,22 @@ class Engine:
     @staticmethod
     def estimate_memory_bytes(config: SimulationConfig) -> int:
         raise NotImplementedError
+
+    @classmethod
+    def interaction_of(cls, config: SimulationConfig) -> str:
+        """How this engine measures the interaction matrix of ``config``."""
+        return cls.interaction_method
+
+    @classmethod
+    def calibration_key_of(cls, config: SimulationConfig) -> str:
+        """`SimulationConfig.calibration_key` with this engine's way of measuring."""
+        return dataclasses.replace(config, interaction=cls.interaction_of(config)).calibration_key
+
+    @classmethod
+    def store_key(cls, config: SimulationConfig) -> str:
+        """The key of ``config``'s calibration products in a `CalibrationStore` (an instance
+        may name itself otherwise: see `psisim.engines.reference.ReferenceEngine`)."""
+        return f"{cls.name}-{cls.calibration_key_of(config)}"
 
     @classmethod
     def check_memory(cls, config: SimulationConfig) -> None:

@@ -79,6 +79,10 @@ class FastEngine(Engine):
     def interaction_method(self) -> str:
         return self.config.interaction
 
+    @classmethod
+    def interaction_of(cls, config) -> str:
+        return config.interaction
+
     def _build_optics(self) -> None:
         xp = self.backend.xp
         self.wfs = FastPyramid(self.config, self.pupil_grid, self.backend)

@@ -19,7 +19,7 @@ import numpy as np
 from astropy.io import fits
 
 from psidesign.errors import DesignError
-from psidesign.report.plots import pyplot, save_png
+from psidesign.report.plots import pyplot, save_figure
 from psidesign.tables import counted
 from psisim.products.contrast import MedianContrast
 from psisim.products.run import read_product, read_telemetry
@@ -85,7 +85,7 @@ def plot_snapshot(run_folder, path, title: str = "") -> Path:
             )
         _log_image(axes[3], psf, extent, "PSF", figure, "intensity / perfect PSF's peak")
         figure.suptitle(f"{title}: the last frame, t = {header['TIME']:.3f} s")
-        return save_png(figure, path)
+        return save_figure(figure, path)
 
 
 def plot_telemetry(run_folder, path, title: str = "") -> Path:
@@ -100,7 +100,7 @@ def plot_telemetry(run_folder, path, title: str = "") -> Path:
     axes[1].set_ylabel("residual WFE [nm RMS]")
     axes[1].set_xlabel("time [s]")
     figure.suptitle(title)
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def exposures_label(curve: MedianContrast) -> str:
@@ -165,7 +165,7 @@ def plot_contrast(
         halo.legend(fontsize=8)
         halo.set_title("error budget (analytic mean intensity)", fontsize=10)
     figure.suptitle(title, fontsize=10)
-    return save_png(figure, path)
+    return save_figure(figure, path)
 
 
 def _arcsec_axis(axis, curve: MedianContrast) -> None:
@@ -223,4 +223,4 @@ def plot_tip_tilt(spectra, path, title: str = "", lines=()) -> Path:
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
     figure.suptitle(title, fontsize=10)
-    return save_png(figure, path)
+    return save_figure(figure, path)

@@ -203,18 +203,16 @@ def report_section(images, folder: Path, against=None) -> dict:
     from psisim.config import run_definition
     from psisim.products.exposures import exposure_contrast, sum_exposures
     from psisim.products.figures import plot_snapshot, plot_telemetry
-    from psisim.products.run import telemetry_means
+    from psisim.products.run import loop_warning, telemetry_means
 
     config, record = images.config, images.record
     system, scenario, warnings = run_definition(images.record, images.config)
     budget = compute_budget(system, scenario, config.guide_star_magnitude)
-    loop = record.get("loop")  # recorded since the loop-health check
-    if loop and loop["diverged"]:
-        warnings.append(
-            f"the loop diverged (residual {loop['wfe_nm_best_tenth']:.0f} nm at best, "
-            f"{loop['wfe_nm_last_tenth']:.0f} nm in the last tenth): its images and contrast "
-            "are not predictions"
-        )
+    if budget.too_faint is not None:  # the run is what it is; its budget says nothing of it
+        warnings.append(budget.too_faint)
+    loop = loop_warning(record.get("loop"))  # recorded since the loop-health check
+    if loop is not None:
+        warnings.append(loop)
     warnings += config.warnings
     try:
         curve = exposure_contrast(images, sum_exposures(images))

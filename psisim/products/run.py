@@ -48,7 +48,7 @@ from astropy.utils.exceptions import AstropyWarning
 
 import psidesign
 from psidesign.errors import DesignError
-from psidesign.files import write_atomically
+from psidesign.files import writable_folder, write_atomically
 from psisim.config import SimulationConfig, config_from_dict
 from psisim.products.report_section import write_report_section
 
@@ -249,11 +249,20 @@ def _write_cube(path: Path, planes, plane_steps, unaberrated, config, camera, ki
     write_atomically(path, lambda tmp: hdus.writeto(tmp, output_verify="exception", overwrite=True))
 
 
+#: A run's residual "rose" when its last tenth is more than this times its best tenth. The kept
+#: runs that hold vary by at most 1.04 (results/: Keck II 594 s, tip/tilt 180 s); the Keck II
+#: 18 s run at 1x optics that ran away at the pupil's edge was 282 nm against about 180 nm.
+RISE_FACTOR = 1.3
+#: ... and it diverged when the last tenth is more than this times the best.
+DIVERGENCE_FACTOR = 2.0
+
+
 def loop_health(wfe_nm) -> dict:
-    """Mean residual WFE [nm] of the first, the best and the last tenth of a run, and whether the
-    loop diverged: its last tenth more than twice its best. A converged loop holds its residual
-    (the first tenth, with the convergence, is the worst); one whose residual keeps growing is
-    integrating modes it cannot sense, and its images are not a prediction of anything."""
+    """Mean residual WFE [nm] of the first, the best and the last tenth of a run, whether its
+    residual rose (the last tenth over `RISE_FACTOR` times the best) and whether the loop
+    diverged (over `DIVERGENCE_FACTOR` times). A converged loop holds its residual (the first
+    tenth, with the convergence, is the worst); one whose residual grows, by a step or steadily,
+    is integrating modes it cannot sense, and its images are not a prediction of anything."""
     wfe = np.asarray(wfe_nm, dtype=float)
     window = max(1, len(wfe) // 10)
     means = [float(np.mean(wfe[i : i + window])) for i in range(0, len(wfe) - window + 1, window)]
@@ -261,8 +270,27 @@ def loop_health(wfe_nm) -> dict:
         "wfe_nm_first_tenth": means[0],
         "wfe_nm_best_tenth": min(means),
         "wfe_nm_last_tenth": means[-1],
-        "diverged": means[-1] > 2 * min(means),
+        "rose": means[-1] > RISE_FACTOR * min(means),
+        "diverged": means[-1] > DIVERGENCE_FACTOR * min(means),
     }
+
+
+def loop_warning(loop: dict | None) -> str | None:
+    """What a run's loop health (`loop_health`, as its record keeps it) warns of, or None: one
+    text for the run's command line, its report section and the commands that read it. Records
+    made before the rise was checked are judged from their tenths."""
+    if not loop:
+        return None
+    best, last = loop["wfe_nm_best_tenth"], loop["wfe_nm_last_tenth"]
+    tenths = f"{best:.0f} nm in its best tenth, {last:.0f} nm in its last"
+    if loop.get("diverged"):
+        return f"the loop diverged ({tenths}): its images and contrast are not predictions"
+    if loop.get("rose", last > RISE_FACTOR * best):
+        return (
+            f"the residual rose during the run ({tenths}, {last / best:.2f}x; a loop that holds "
+            f"stays within {RISE_FACTOR:g}x): its images mix two states of the loop"
+        )
+    return None
 
 
 def tip_tilt_residual(telemetry: dict) -> dict:
@@ -370,7 +398,7 @@ class Run:
             raise DesignError(
                 f"--out {self.folder}: already holds a run; use another folder or --resume"
             )
-        self.folder.mkdir(parents=True, exist_ok=True)
+        writable_folder(self.folder, "--out")
         _write_json(
             self.folder / RUN_FILE,
             {

@@ -32,6 +32,7 @@ import contextlib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import tomllib
@@ -340,7 +341,7 @@ def _uniform(values: list):
 def plot_sweep(table, keys, out: Path) -> list[Path]:
     """``contrast_vs_<key>.png`` per swept key: each done point's contrast at the summary
     separations against the key's value."""
-    from psidesign.report.plots import pyplot, save_png
+    from psidesign.report.plots import pyplot, save_figure
 
     plt = pyplot()
     paths = []
@@ -365,7 +366,7 @@ def plot_sweep(table, keys, out: Path) -> list[Path]:
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in key)
-        paths.append(save_png(figure, out / f"contrast_vs_{safe}.png"))
+        paths.append(save_figure(figure, out / f"contrast_vs_{safe}.png"))
     return paths
 
 
@@ -400,6 +401,12 @@ def make_client(scheduler: str | None, workers: int | None):
             raise DesignError(f"--scheduler {scheduler}: cannot connect ({error})") from None
     count = workers or os.cpu_count() or 1
     cluster = LocalCluster(
-        n_workers=count, threads_per_worker=1, processes=True, dashboard_address=":0"
+        n_workers=count,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        # Dask's own warnings (a nanny killing a worker that is slow to close, at shutdown)
+        # are not the user's business; its errors still show.
+        silence_logs=logging.ERROR,
     )
     return Client(cluster)
