@@ -30,8 +30,9 @@ from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 #: Version of the engines' physics; part of every calibration key.
 ENGINE_VERSION = 1
 
-#: Fewest WFS pixels per actuator at which the simulated loop was measured to stay closed.
-STABLE_PIXELS_PER_ACTUATOR = 1.8
+#: Fewest optics samples per actuator at which the simulated loop was measured to stay closed
+#: (2.0 held 5 s of 40 actuators; Keck II's 1.9 runs away at the pupil's edge after 5-250 s).
+STABLE_PIXELS_PER_ACTUATOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -148,17 +149,18 @@ class SimulationConfig:
         """Why the closed loop is likely to diverge at this sampling, or None.
 
         Measured (README, "Optics sampling"; 5 s runs of 40 actuators): optics sampled at 1.3 and
-        1.63 pixels per actuator diverge, 1.9 (Keck II) and 2.0 hold, and so does a 1.3 px
-        detector whose optics are sampled twice as finely (``optics_oversampling = 2``);
-        `STABLE_PIXELS_PER_ACTUATOR` lies between. What fails is the sampling of the DM and
-        the turbulence, not the detector's.
+        1.63 pixels per actuator diverge, 2.0 holds, and so does a 1.3 px detector whose optics
+        are sampled twice as finely (``optics_oversampling = 2``); Keck II at 1.9 holds 5 s but
+        runs away at the pupil's edge later (README, "Keck II's optics at 2x": from 4.7 s in one
+        18 s run, after 250 s in a 594 s one). What fails is the sampling of the DM and the
+        turbulence, not the detector's.
         """
         if self.pixels_per_actuator >= STABLE_PIXELS_PER_ACTUATOR:
             return None
         return (
             f"optics sampled at {self.optics_px} px for {self.actuators_across} actuators is "
             f"{self.pixels_per_actuator:.2f} pixels per actuator; loops below "
-            f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge within seconds; "
+            f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge or run away; "
             "simulation.optics_oversampling = 2 keeps the detector and samples the optics finer "
             "(README, Optics sampling)"
         )

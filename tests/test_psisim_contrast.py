@@ -167,13 +167,13 @@ def test_figures_show_the_runs_data(run_dir, tmp_path, monkeypatch):
     from psisim.products.exposures import contrast_of_run
 
     drawn = {}
-    save = figures.save_png
+    save = figures.save_figure
 
     def keep(figure, path):
         drawn[Path(path).name] = figure.axes
         return save(figure, path)
 
-    monkeypatch.setattr(figures, "save_png", keep)
+    monkeypatch.setattr(figures, "save_figure", keep)
     telemetry = Table.read(run_dir / "telemetry.ecsv")
     figures.plot_telemetry(run_dir, tmp_path / "telemetry.png")
     strehl, wfe = (axis.lines[0] for axis in drawn["telemetry.png"])
@@ -245,7 +245,9 @@ def test_tune_piston_recovers_the_piston_of_the_reference(tmp_path, run_cli, sto
     assert document["best_piston_nm"] == 300
     assert document["grid_nm"] == [0, 150, 300, 450]
     misfits = dict(zip(document["grid_nm"], document["misfit_dex"], strict=True))
-    assert misfits[300] < 0.5 * min(misfits[150], misfits[450])
+    # Over the seed pairs (7, 8), (1, 2), (3, 4), (5, 6), (9, 10) at the optics' 2x (issue 27):
+    # 300 nm always the best, its misfit 0.38-0.77x the better neighbour's (0.16-0.23 dex).
+    assert misfits[300] < 0.9 * min(misfits[150], misfits[450])
 
 
 @pytest.mark.parametrize(

@@ -332,8 +332,9 @@ def test_resume_needs_an_interrupted_run_and_out_must_be_new(tmp_path, store):
         # The paper's 156 px for 120 actuators (1.3 px per actuator) with the optics at 312 px.
         ("psi-red", [], False),
         ("psi-red", ["simulation.optics_oversampling=1"], True),  # the optics at 156 px
-        ("keck2", [], False),  # 40 px for 21 actuators: 1.9, stable on sky and here
-        ("keck2", ["wfs.pupil_px=32"], True),
+        ("keck2", [], False),  # the optics at 80 px for 21 actuators: 3.8
+        # At its 40 px detector, 1.9: holds 5 s, then runs away at the pupil's edge (issue 27).
+        ("keck2", ["simulation.optics_oversampling=1"], True),
     ],
 )
 def test_undersampled_wfs_configurations_are_flagged(system, overrides, warns):
@@ -368,10 +369,13 @@ def test_a_run_says_what_it_will_cost_and_dry_run_only_says_it(tmp_path, store):
     dry = _psisim(*_run_args(out, store, "--duration", "0.5", "--dry-run"))
     assert dry.returncode == 0, dry.stderr
     assert not out.exists()
+    assert dry.stderr.startswith(
+        "psisim: keck2 in keck-validation: 500 steps (0.5 s at 1000 Hz), a dry"
+    )
     line = dry.stdout.strip()
-    assert line.startswith(f"{out}: 500 steps of keck2 in keck-validation at ")
+    assert line.startswith("500 steps of keck2 in keck-validation at ")
     step_s = float(line.split(" at ")[1].split(" s a step")[0])
-    assert 0 < step_s < 1 and "of wall time; peak memory" in line and "nothing written" in line
+    assert 0 < step_s < 1 and "of wall time; peak memory" in line and "no run written" in line
     run = _psisim(*_run_args(out, store, "--duration", "0.05"))
     assert run.returncode == 0, run.stderr
     lines = run.stderr.splitlines()

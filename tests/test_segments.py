@@ -24,6 +24,10 @@ from psisim.products.exposures import contrast_of_run
 from psisim.studies.segments import segment_bounds, segment_path
 
 PSISIM = str(Path(sys.executable).parent / "psisim")
+#: A small Keck II (its optics at 2x, as the definition's): the segments' bookkeeping is what
+#: these runs test, in a fifth of the full configuration's time.
+SMALL = ["--set", "dm.actuators_across=16", "--set", "wfs.pupil_px=32"]
+SMALL += ["--set", "wfs.modulation_steps=12"]
 
 
 def _keck(duration=3.0, **changes):
@@ -62,7 +66,7 @@ def test_skipping_to_a_step_holds_what_stepping_there_holds():
 
 
 def _run(out, *extra, calibration, check=True):
-    arguments = [PSISIM, "run", "--system", "keck2", "--duration", "3", "--out", str(out)]
+    arguments = [PSISIM, "run", "--system", "keck2", *SMALL, "--duration", "3", "--out", str(out)]
     arguments += ["--calibration-dir", str(calibration), *extra]
     return subprocess.run(arguments, capture_output=True, text=True, timeout=600, check=check)
 
@@ -82,8 +86,14 @@ def test_a_segmented_run_is_the_sequential_run_within_its_scatter(runs):
     sequential = Table.read(runs / "sequential" / "telemetry.ecsv")
     segmented = Table.read(runs / "segmented" / "telemetry.ecsv")
     assert np.array_equal(segmented["time_s"], sequential["time_s"])
-    # The first segment starts at 0 as the sequential run does: the same steps exactly.
-    assert np.array_equal(segmented["wfe_nm"][:1000], sequential["wfe_nm"][:1000])
+    # The first segment starts at 0 as the sequential run does: the same steps, to the round-off
+    # of the two processes' thread counts (the main process's BLAS threads, a worker's one),
+    # until a pixel's expected photon count, changed in its last bits, takes its Poisson draw
+    # another number of uniforms and the noise streams part: then the same loop under another
+    # draw of the same noise. Measured (AMD EPYC, issue 27): 1.2e-13 over the first 10 steps,
+    # parted at step 50-100, 0.52% at most over the first second.
+    first = np.abs(segmented["wfe_nm"][:1000] / sequential["wfe_nm"][:1000] - 1)
+    assert np.max(first[:10]) < 1e-9 and np.max(first) < 0.05
     per_second = [
         np.asarray(t["strehl"]).reshape(3, 1000).mean(axis=1) for t in (sequential, segmented)
     ]
@@ -103,7 +113,17 @@ def test_a_segmented_run_is_the_sequential_run_within_its_scatter(runs):
 def test_a_killed_segmented_run_resumes_to_the_same_products(runs):
     folder = runs / "killed"
     calibration = ["--calibration-dir", str(runs / "calibration")]
-    arguments = [PSISIM, "run", "--system", "keck2", "--duration", "3", "--out", str(folder)]
+    arguments = [
+        PSISIM,
+        "run",
+        "--system",
+        "keck2",
+        *SMALL,
+        "--duration",
+        "3",
+        "--out",
+        str(folder),
+    ]
     arguments += [*calibration, "--segments", "3", "--workers", "1"]
     process = subprocess.Popen(arguments, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
