@@ -85,13 +85,10 @@ def _exact(value: Any) -> str:
     return str(value)
 
 
-def _table(columns: dict[str, Sequence[str]], right_aligned: Sequence[str] = ()) -> Table:
-    table = Table(
+def _table(columns: dict[str, Sequence[str]]) -> Table:
+    return Table(
         {name: list(values) for name, values in columns.items()}, dtype=[str] * len(columns)
     )
-    for name in table.colnames:
-        table[name].format = ">" if name in right_aligned else "<"
-    return table
 
 
 #: The width a terminal table fits in: its columns wrap at spaces to fit (a word, a number, is
@@ -122,14 +119,18 @@ def _aligned(columns: dict[str, Sequence[str]], right_aligned: Sequence[str]) ->
         block.append(name)
     blocks.append(block)
     return "\n\n".join(
-        _aligned_block({n: columns[n] for n in [*leading, *block]}, right_aligned, narrowest)
+        _aligned_block(
+            {n: columns[n] for n in [*leading, *block]}, right_aligned, widths, narrowest
+        )
         for block in blocks
     )
 
 
-def _aligned_block(columns: dict, right_aligned: Sequence[str], narrowest: dict) -> str:
+def _aligned_block(columns: dict, right_aligned: Sequence[str], natural: dict, narrowest: dict):
+    """One block of `_aligned`: its columns shrunk from their ``natural`` widths, the widest
+    first, to fit `TABLE_WIDTH`, no column below its ``narrowest``."""
     names = list(columns)
-    widths = {n: max([len(n), *(len(cell) for cell in columns[n])]) for n in names}
+    widths = {n: natural[n] for n in names}
     while sum(widths.values()) + len(names) - 1 > TABLE_WIDTH:
         widest = max((n for n in names if widths[n] > narrowest[n]), key=widths.get, default=None)
         if widest is None:

@@ -74,7 +74,7 @@ def _dry_run(config, engine_type, store) -> int:
     return 0
 
 
-def _engine(engine_type, config, store, name: str | None = None):
+def _engine(engine_type, config, store):
     """The engine of ``config``, its calibration from ``store`` or made now (saying so first,
     with its progress and the time it has left)."""
     if not store.holds(engine_type.store_key(config)):
