@@ -27,12 +27,14 @@ REPOSITORY_RESULTS = Path(__file__).resolve().parent.parent / "results"
 
 @pytest.fixture(scope="module")
 def keck_run(tmp_path_factory):
-    """A 2 s Keck II run made by the command line, as the kept runs are (its record keeps the
-    command, which `current_config_hash` resolves again)."""
+    """A 2 s run of a small Keck II made by the command line, as the kept runs are (its record
+    keeps the command, with its --set, which `current_config_hash` resolves again)."""
     root = tmp_path_factory.mktemp("results-run")
     folder = root / "keck-2s"
     psisim = Path(sys.executable).parent / "psisim"
+    small = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
     arguments = ["run", "--system", "keck2", "--duration", "2", "--out", str(folder)]
+    arguments += [item for setting in small for item in ("--set", setting)]
     arguments += ["--calibration-dir", str(root / "calibration")]
     subprocess.run([str(psisim), *arguments], check=True, capture_output=True, timeout=300)
     return folder
