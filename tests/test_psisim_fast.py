@@ -197,7 +197,9 @@ def test_strehl_of_the_two_engines_agrees_on_a_short_keck_run(store):
     for engine in engines:
         engine.photon_noise = False
     strehl = np.array([[engine.step()["strehl"] for engine in engines] for _ in range(40)])
-    assert strehl[-1, 0] > strehl[0, 0] + 0.5  # the loop closed: 0.17 -> 0.83 measured
+    # The loop closed: 0.17 -> 0.83 measured. The first Strehl is the seed's turbulence (the same
+    # on every processor); 40 noiseless steps of a stable loop are too few to be chaotic.
+    assert strehl[-1, 0] > strehl[0, 0] + 0.5
     assert np.max(np.abs(strehl[:, 0] - strehl[:, 1])) < 0.01
 
 
