@@ -66,10 +66,13 @@ def test_the_three_sided_pyramid_closes_the_keck_loop(keck_one_second):
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    strict=True,
-    reason="measured 0.864 (3-sided) against 0.902 (4-sided); the gap does not move with the "
-    "gain, rcond, photon noise or push-pull calibration; the 3-sided sensor is the less linear "
-    "(bench/pyramid_linearity.py: 17% against 11% error at 50 nm strokes, both 11% at 5 nm)",
+    strict=False,
+    reason="measured at the optics' 2x (issue 27, AMD EPYC) 0.901 (3-sided) against 0.927 "
+    "(4-sided), 0.928 against 0.950 without pistons (at 1x: 0.864 against 0.902); the gap does "
+    "not move with the gain, rcond, photon noise or push-pull calibration; the 3-sided sensor is "
+    "the less linear (bench/pyramid_linearity.py: 17% against 11% error at 50 nm strokes, both "
+    "11% at 5 nm). Not strict: 0.026 against the 0.02 target is within what another processor "
+    "or seed may move it; issue 31 closes the gap",
 )
 def test_the_three_sided_pyramid_corrects_keck_as_well_as_the_four_sided(keck_one_second):
     assert keck_one_second[3][0] == pytest.approx(keck_one_second[4][0], abs=0.02)
