@@ -6,6 +6,7 @@ magnitudes, figure formats, tables wider than a terminal)."""
 
 import hashlib
 import json
+import math
 import shutil
 import zipfile
 from pathlib import Path
@@ -206,7 +207,7 @@ def test_a_star_too_faint_to_close_the_loop_is_said_so():
     system = load_system("psi-red")
     scenario = scenario_for(system, None)
     closed, open_ = compute_budget(system, scenario, 13), compute_budget(system, scenario, 14)
-    radian_nm = 1650 / (2 * 3.141592653589793)
+    radian_nm = 1650 / (2 * math.pi)  # at the 1.65 um WFS wavelength
     noise = {
         b.magnitude: next(t.wfe_nm for t in b.terms if t.name == NOISE_TERM)
         for b in (closed, open_)

@@ -77,7 +77,7 @@ class FastEngine(Engine):
 
     @property
     def interaction_method(self) -> str:
-        return self.config.interaction
+        return self.interaction_of(self.config)
 
     @classmethod
     def interaction_of(cls, config) -> str:
