@@ -62,7 +62,6 @@ from psidesign.definitions.scenario import Scenario
 from psidesign.definitions.system import System
 from psidesign.errors import DesignError
 from psidesign.thermal.background import effective_wfs_photons
-from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 
 #: The name of the WFS's photon-noise term.
 NOISE_TERM = "WFS photon noise"
@@ -319,19 +318,9 @@ def compute_budget(
     control_loop.check_stable(frame_rate, loop.gain, loop.delay_frames, f"{system.source}: [loop]")
     r0 = turbulence.fried_parameter(atmosphere.seeing).to_value(u.m)
     wind = atmosphere.equivalent_wind_speed.to_value(u.m / u.s)
-    layers = tuple(
-        (
-            layer.fraction,
-            layer.wind_speed.to_value(u.m / u.s) * math.cos(layer.wind_direction.to_value(u.rad)),
-            layer.wind_speed.to_value(u.m / u.s) * math.sin(layer.wind_direction.to_value(u.rad)),
-        )
-        for layer in atmosphere.layers
-    )
-
+    layers = atmosphere.wind_velocities
     area = math.pi / 4 * diameter**2
-    photons = photons_per_frame(
-        magnitude, PHOTOMETRIC_BANDS[wfs.band], area * u.m**2, wfs.throughput, 1 / loop.frame_rate
-    )
+    photons = system.wfs_photons_per_frame(magnitude)
     photons_per_subaperture = effective_wfs_photons(system, scenario, photons * wfs_pitch**2 / area)
     modulation = wfs.modulation_radius_lambda_d
     slope_noise = math.pi**2 * modulation / (diameter * math.sqrt(photons_per_subaperture))

@@ -13,6 +13,7 @@ tip and of tilt); they move the image whether or not the turbulence keeps its ti
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -53,6 +54,25 @@ class Atmosphere:
     wind_direction: u.Quantity = spec("direction", 0 * u.deg)
     tip_tilt_removed: bool = spec("flag", True)
     layers: tuple[Layer, ...] = ()
+
+    @property
+    def wind_velocities(self) -> tuple[tuple[float, float, float], ...]:
+        """Each layer as (Cn^2 fraction, wind x [m/s], wind y [m/s]): the budget's and the
+        simulation's one derivation."""
+        return tuple(
+            (
+                layer.fraction,
+                float(
+                    layer.wind_speed.to_value(u.m / u.s)
+                    * math.cos(layer.wind_direction.to_value(u.rad))
+                ),
+                float(
+                    layer.wind_speed.to_value(u.m / u.s)
+                    * math.sin(layer.wind_direction.to_value(u.rad))
+                ),
+            )
+            for layer in self.layers
+        )
 
     @property
     def equivalent_wind_speed(self) -> u.Quantity:

@@ -352,6 +352,21 @@ class System:
     #: section 3.2: Keck II for PSI-Red); a report of this system accepts runs of both.
     validation_system: str | None = None
 
+    def wfs_photons_per_frame(self, magnitude: float) -> float:
+        """The guide star's photons on the WFS per frame, over the full circular aperture (the
+        budget's and the simulation's one derivation)."""
+        from psidesign.thermal.photometry import photons_per_frame
+
+        diameter = float(self.telescope.diameter.to_value(u.m))
+        area = math.pi / 4 * diameter**2
+        return photons_per_frame(
+            magnitude,
+            PHOTOMETRIC_BANDS[self.wfs.band],
+            area * u.m**2,
+            self.wfs.throughput,
+            1 / self.loop.frame_rate,
+        )
+
 
 def system_from_mapping(raw: Mapping[str, Any], source: str) -> System:
     """Validate a parsed TOML document and build the `System` it defines.

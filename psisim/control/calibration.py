@@ -4,9 +4,10 @@ The interaction matrix is measured as in the paper (section 3.1): each actuator 
 probe of ``probe_fraction`` x the WFS wavelength (surface), with noiseless frames of the full
 modulated pyramid; a column is (s(+p) - s(-p)) / (2 p), slopes per metre of actuator. The fast
 engine can instead take each column as the exact derivative that push-pull approximates, from one
-linearised frame (``[simulation] interaction = "jacobian"``, `psisim.engines.fast.FastEngine`). The
-reconstructor is the Tikhonov-regularised inverse, `hcipy.inverse_tikhonov(M, rcond)`, or the
-same matrix by the normal equations (`tikhonov_inverse`).
+linearised frame (``[simulation] interaction = "jacobian"``,
+`psisim.engines.fast.JacobianCalibration`). The reconstructor is the Tikhonov-regularised
+inverse, `hcipy.inverse_tikhonov(M, rcond)`, or the same matrix by the normal equations
+(`tikhonov_inverse`).
 
 The store keeps one folder per kind of product (SPECULA's calibration manager, simplified), each
 product a ``.npz`` named by the hash of exactly what it depends on (`SimulationConfig.

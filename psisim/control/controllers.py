@@ -1,11 +1,12 @@
 """The loop's controllers: each turns the sensor's measurements into the commands of one mirror.
 
-A controller owns what it reads of the measurements, its reconstructor, its gain, its delay
-line, the mirror it drives (the surface of its commands) and its state for checkpoints;
-`psisim.engines.engine.Engine.step` runs its controllers in turn, so a second loop (a tip/tilt
-mirror on its own sensor or rate) is one more entry in ``Engine.controllers``, not a change to
-the step. `Integrator` is the paper's main loop (section 3.1): A(t+1) = A(t) - g R s(t), the
-command acting ``delay_frames`` frames after the frame it was measured on.
+A controller names the sensor output it reads (``"pyramid"``, ``"pyramid_means"``,
+``"centroid"``) and owns its reconstructor, its gain, its delay line, the mirror it drives (the
+surface of its commands) and its state for checkpoints; `psisim.engines.loop.Loop.step` runs its
+controllers in turn, so a second loop (a tip/tilt mirror on its own sensor or rate) is one more
+entry in ``Loop.controllers``, not a change to the step. `Integrator` is the paper's main loop
+(section 3.1): A(t+1) = A(t) - g R s(t), the command acting ``delay_frames`` frames after the
+frame it was measured on.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ class Integrator:
         The mirror's surface [m] for its commands [m] (the wavefront is twice it: it reflects).
     dtype : numpy dtype
         What the measurements are cast to before the reconstructor.
-    selection : slice or index array
-        The measurements this controller reads (default: all).
+    sensor : str
+        The sensor output it reads (a key of the measurements `measure` is given).
     """
 
     def __init__(
@@ -42,10 +43,10 @@ class Integrator:
         delay_frames: int,
         surface: Callable[[np.ndarray], np.ndarray],
         dtype=np.float64,
-        selection=slice(None),
+        sensor: str = "pyramid",
     ):
         self.reconstructor, self.gain, self.surface = reconstructor, gain, surface
-        self.dtype, self.selection = dtype, selection
+        self.dtype, self.sensor = dtype, sensor
         commands = reconstructor.shape[0]
         self.commands = np.zeros(commands)
         self.pending = [np.zeros(commands) for _ in range(delay_frames - 1)]
@@ -54,9 +55,10 @@ class Integrator:
         """The mirror's contribution to the wavefront now [m]: twice its surface."""
         return 2 * self.surface(self.commands)
 
-    def measure(self, measurements: np.ndarray) -> None:
-        """Take a frame's measurements: its command joins the delay line."""
-        command = self.reconstructor @ measurements[self.selection].astype(self.dtype)
+    def measure(self, measurements: dict) -> None:
+        """Take a frame's measurements (sensor output name -> values): its command, from its
+        sensor's, joins the delay line."""
+        command = self.reconstructor @ np.asarray(measurements[self.sensor]).astype(self.dtype)
         self.pending.append(-self.gain * command)
 
     def advance(self) -> None:

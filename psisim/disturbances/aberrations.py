@@ -70,6 +70,11 @@ class Aberrations:
             self._screen_drawn_at = time
         return self.piston_wavefront + self.screen_wavefront
 
+    def skip(self, times, until: float) -> None:
+        """Draw the errors at each of ``times`` as a run stepping through them would."""
+        for time in times:
+            self.wavefront(time)
+
     def state(self) -> dict:
         return {
             key: getattr(self, key)
@@ -85,3 +90,22 @@ class Aberrations:
     def restore(self, state: dict) -> None:
         for key, value in state.items():
             setattr(self, key, value)
+
+
+class StaticWavefront:
+    """A wavefront error [m] that does not change (`psisim.engines.loop.LoopOptions`)."""
+
+    def __init__(self, wavefront: np.ndarray):
+        self._wavefront = np.asarray(wavefront, dtype=float)
+
+    def wavefront(self, time: float) -> np.ndarray:
+        return self._wavefront
+
+    def skip(self, times, until: float) -> None:
+        """Nothing to move."""
+
+    def state(self) -> None:
+        return None
+
+    def restore(self, state) -> None:
+        """Nothing to take back."""

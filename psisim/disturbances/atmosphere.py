@@ -9,45 +9,73 @@ projected out over the pupil when the scenario says so, as in the paper.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import hcipy
 import numpy as np
 
+from psisim.optics.pupil_modes import remove_modes
 
-class Atmosphere:
-    """The turbulent layers above the telescope.
+
+@dataclass(frozen=True)
+class Turbulence:
+    """The turbulence the layers are drawn from.
 
     Parameters
     ----------
-    config : SimulationConfig
+    r0 : float
+        Fried parameter at 500 nm [m].
+    outer_scale : float
+        von Karman outer scale [m].
+    layers : tuple of (fraction, vx, vy)
+        Each layer's share of Cn^2 and wind [m/s].
+    tip_tilt_removed : bool
+        Whether the turbulence's tip and tilt (and piston) are taken out of every frame.
+    """
+
+    r0: float
+    outer_scale: float
+    layers: tuple
+    tip_tilt_removed: bool
+
+    @classmethod
+    def of(cls, config) -> Turbulence:
+        return cls(config.r0, config.outer_scale, config.layers, config.tip_tilt_removed)
+
+
+class Atmosphere:
+    """The turbulent layers above the telescope, HCIPy's infinite frozen-flow layers.
+
+    Parameters
+    ----------
+    turbulence : Turbulence
     grid : hcipy.Grid
         The pupil grid.
-    tip_tilt : ndarray, shape (3, pixels)
-        Orthonormal piston, tip and tilt over the aperture (`psisim.optics.pupils.tip_tilt_basis`).
-    weights : ndarray
-        The aperture transmission used as projection weights.
     seeds : list of numpy.random.SeedSequence
         One per layer.
+    modes : psisim.optics.pupil_modes.PupilModes, optional
+        Piston, tip and tilt over the aperture, removed when ``tip_tilt_removed``.
     """
 
     interpolation = True  # HCIPy's order-5 spline for sub-pixel shifts
 
-    def __init__(self, config, grid, tip_tilt, weights, seeds):
-        cn2 = hcipy.Cn_squared_from_fried_parameter(config.r0, 500e-9)
+    def __init__(self, turbulence: Turbulence, grid, seeds, modes=None):
+        if turbulence.tip_tilt_removed and modes is None:
+            raise ValueError("removing the tip/tilt needs the pupil's modes")
+        cn2 = hcipy.Cn_squared_from_fried_parameter(turbulence.r0, 500e-9)
         self.layers = [
             hcipy.InfiniteAtmosphericLayer(
                 grid,
                 fraction * cn2,
-                config.outer_scale,
+                turbulence.outer_scale,
                 np.array([vx, vy]),
                 use_interpolation=self.interpolation,
                 seed=np.random.default_rng(seed),
             )
-            for (fraction, vx, vy), seed in zip(config.layers, seeds, strict=True)
+            for (fraction, vx, vy), seed in zip(turbulence.layers, seeds, strict=True)
         ]
-        self.tip_tilt_removed = config.tip_tilt_removed
-        self._tip_tilt = tip_tilt
-        self._weights = np.asarray(weights, dtype=float)
+        self.tip_tilt_removed = turbulence.tip_tilt_removed
+        self._modes = modes
 
     def evolve_until(self, time: float) -> None:
         for layer in self.layers:
@@ -56,11 +84,20 @@ class Atmosphere:
     def _layer_phase(self, layer, wavelength: float) -> np.ndarray:
         return np.asarray(layer.phase_for(wavelength))
 
+    def wavefront(self, time: float) -> np.ndarray:
+        """The turbulence at ``time`` as a wavefront error [m] (the phase at 1 m is 2 pi OPD)."""
+        self.evolve_until(time)
+        return self.phase(1.0) / (2 * np.pi)
+
+    def skip(self, times, until: float) -> None:
+        """Move to ``until`` without evaluating the phase (frozen flow: the layers only move)."""
+        self.evolve_until(until)
+
     def phase(self, wavelength: float) -> np.ndarray:
         """Total phase of the layers at ``wavelength`` [rad], tip and tilt removed if asked."""
         phase = sum(self._layer_phase(layer, wavelength) for layer in self.layers)
         if self.tip_tilt_removed:
-            phase = remove_modes(phase, self._tip_tilt, self._weights)
+            phase = remove_modes(phase, self._modes.basis, self._modes.weights)
         return phase
 
     def state(self) -> list:
@@ -69,12 +106,6 @@ class Atmosphere:
 
     def restore(self, state) -> None:
         self.layers = state
-
-
-def remove_modes(phase: np.ndarray, basis: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Subtract the weighted projection of ``phase`` on orthonormal ``basis`` vectors."""
-    coefficients = basis @ (weights * phase)
-    return phase - coefficients @ basis
 
 
 def bspline5_weights(fraction: float) -> np.ndarray:
@@ -115,7 +146,11 @@ class CachedSplineAtmosphere(Atmosphere):
         from scipy import ndimage
 
         grid = layer.input_grid
-        screen = layer._achromatic_screen  # the whole-pixel screen HCIPy keeps
+        # The one private attribute read of HCIPy: the layer's whole-pixel screen, which its
+        # public ``phase_for`` only gives shifted by the spline; no public piece holds it
+        # (pinned: tests/psisim/engines/test_fast_numerics.py checks HCIPy's phase to
+        # round-off over extrusions, and fails if the attribute goes).
+        screen = layer._achromatic_screen
         cached = self._coefficients.get(id(layer))
         if cached is None or cached[0] is not screen:
             padded = np.pad(np.asarray(screen).reshape(grid.shape), self._PAD, mode="edge")

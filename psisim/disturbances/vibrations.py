@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from psidesign.budget.vibrations import line_spectrum
+from psisim.optics.pupil_modes import RAD_TO_MAS
 
 #: Sinusoids that represent one damped line or one axis of a measured spectrum.
 COMPONENTS = 256
@@ -32,16 +33,20 @@ class Vibrations:
 
     Parameters
     ----------
-    config : SimulationConfig
-        ``vibrations`` (lines) and ``vibration_spectrum`` (a tabulated PSD), SI units.
+    lines : sequence of (frequency [Hz], rms [rad], direction [rad], damping)
+        Vibration lines (damping 0: a pure sinusoid).
+    spectrum : sequence of (frequency [Hz], tip PSD, tilt PSD) [rad^2/Hz]
+        A tabulated PSD (empty: none).
+    frame_rate : float
+        The loop's [Hz]: the lines' spectra are drawn up to its Nyquist frequency.
     rng : numpy.random.Generator
         Draws the phases and frequencies, once.
     """
 
-    def __init__(self, config, rng: np.random.Generator):
-        nyquist = config.frame_rate / 2
+    def __init__(self, lines, spectrum, frame_rate: float, rng: np.random.Generator):
+        nyquist = frame_rate / 2
         frequencies, amplitudes = [], []  # amplitudes: (tip, tilt) [rad on the sky]
-        for frequency, rms, direction, damping in config.vibrations:
+        for frequency, rms, direction, damping in lines:
             along = np.array([np.cos(direction), np.sin(direction)])
             if damping > 0:
                 f, psd = line_spectrum(frequency, damping, nyquist)
@@ -50,8 +55,8 @@ class Vibrations:
             else:
                 frequencies.append(np.array([frequency]))
                 amplitudes.append(rms * np.sqrt(2) * along[None, :])
-        if config.vibration_spectrum:
-            f, *axes = (np.array(column) for column in zip(*config.vibration_spectrum, strict=True))
+        if spectrum:
+            f, *axes = (np.array(column) for column in zip(*spectrum, strict=True))
             for axis, psd in enumerate(axes):
                 variance = np.trapezoid(psd, f)
                 if variance <= 0:
@@ -64,6 +69,11 @@ class Vibrations:
         self.amplitudes = np.concatenate(amplitudes) if amplitudes else np.zeros((0, 2))
         self.phases = rng.uniform(0, 2 * np.pi, self.frequencies.size)
 
+    @classmethod
+    def of(cls, config, rng: np.random.Generator) -> Vibrations:
+        """The vibrations of a `psisim.config.SimulationConfig`."""
+        return cls(config.vibrations, config.vibration_spectrum, config.frame_rate, rng)
+
     def __bool__(self) -> bool:
         return self.frequencies.size > 0
 
@@ -73,3 +83,25 @@ class Vibrations:
         time = np.asarray(time, dtype=float)
         argument = 2 * np.pi * np.multiply.outer(time, self.frequencies) + self.phases
         return np.sin(argument) @ self.amplitudes
+
+
+class ImageMotion:
+    """The vibrations as a wavefront: the tip and tilt modes with the coefficients that tilt the
+    image by their angles on the sky.
+
+    Parameters
+    ----------
+    vibrations : Vibrations
+    modes : psisim.optics.pupil_modes.PupilModes
+    """
+
+    def __init__(self, vibrations: Vibrations, modes):
+        self.vibrations, self.modes = vibrations, modes
+
+    def angles(self, time) -> np.ndarray:
+        """The image's tip and tilt on the sky [rad] at ``time`` [s]."""
+        return self.vibrations.tip_tilt(time)
+
+    def wavefront(self, time: float) -> np.ndarray:
+        """The wavefront [m] of the image motion at ``time``."""
+        return self.modes.wavefront_of_angles(self.vibrations.tip_tilt(time) * RAD_TO_MAS)

@@ -28,3 +28,50 @@ def make_deformable_mirror(config, grid, aperture) -> hcipy.DeformableMirror:
     masked = np.asarray((inside @ matrix.multiply(matrix)).sum(axis=0)).ravel()
     illuminated = masked >= ILLUMINATED_POWER_FRACTION * power
     return hcipy.DeformableMirror(hcipy.ModeBasis(matrix[:, illuminated], grid))
+
+
+class InfluenceMirror:
+    """The DM as the loop drives it: its surface [m] as its sparse influence functions times
+    the actuator strokes [m], in ``dtype`` (float32 for the fast engine).
+
+    Parameters
+    ----------
+    mirror : hcipy.DeformableMirror
+        From `make_deformable_mirror`.
+    dtype : numpy dtype
+        What the influence functions and the strokes are multiplied in.
+    """
+
+    def __init__(self, mirror: hcipy.DeformableMirror, dtype=np.float64):
+        #: The influence functions, (pixels, actuators), float64.
+        self.influence = mirror.influence_functions.transformation_matrix.tocsr()
+        #: The influence functions in ``dtype``, what the surfaces are computed with.
+        self.matrix = self.influence.astype(dtype)
+        self.dtype = dtype
+
+    @property
+    def actuator_count(self) -> int:
+        return self.influence.shape[1]
+
+    def surface(self, actuators: np.ndarray) -> np.ndarray:
+        """The surface [m] for one vector of strokes [m]."""
+        return self.matrix @ np.asarray(actuators, self.dtype)
+
+    def surfaces(self, actuators: np.ndarray) -> np.ndarray:
+        """The surfaces (B, pixels) [m] for strokes (B, actuators) [m]."""
+        return (self.matrix @ np.asarray(actuators, self.dtype).T).T
+
+
+class StockMirror(InfluenceMirror):
+    """HCIPy's own `DeformableMirror` computing the surface (the reference engine's)."""
+
+    def __init__(self, mirror: hcipy.DeformableMirror):
+        super().__init__(mirror)
+        self.mirror = mirror
+
+    def surface(self, actuators):
+        self.mirror.actuators = actuators
+        return np.asarray(self.mirror.surface)
+
+    def surfaces(self, actuators):
+        return np.array([self.surface(a) for a in actuators])

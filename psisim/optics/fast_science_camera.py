@@ -8,6 +8,7 @@ import numpy as np
 
 from psisim.compute.backend import Backend
 from psisim.optics.fraunhofer import FraunhoferFFT
+from psisim.optics.pupil_field import PupilField
 from psisim.optics.science_camera import ScienceCamera
 
 
@@ -23,13 +24,13 @@ class FastVortex:
         self.backend = backend
         masks = vortex.focal_masks
         coarse = masks[0].grid
-        self._size, self._shape = coarse.shape[0], tuple(pupil_grid.shape)
-        start = self._size // 2 - self._shape[0] // 2
+        self.size, self._shape = coarse.shape[0], tuple(pupil_grid.shape)
+        start = self.size // 2 - self._shape[0] // 2
         self._cut = slice(start, start + self._shape[0])
         self._transfer = xp.asarray(
             np.fft.ifftshift(np.asarray(masks[0]).reshape(coarse.shape)), dtype=np.complex64
         )
-        self._padded = xp.zeros((self._size, self._size), dtype=np.complex64)
+        self._padded = xp.zeros((self.size, self.size), dtype=np.complex64)
         x = np.unique(np.asarray(pupil_grid.x))
         dx = float(pupil_grid.delta[0])
         self._levels = []
@@ -67,9 +68,9 @@ class FastVortex:
 class FastScienceCamera(ScienceCamera):
     """PSF and coronagraphic images with FFT propagation (HCIPy's vortex in between)."""
 
-    def __init__(self, config, pupil_grid, aperture, backend: Backend):
+    def __init__(self, config, pupil_grid, aperture, backend: Backend, field: PupilField):
         super().__init__(config, pupil_grid, aperture)
-        self.backend = backend
+        self.backend, self.field = backend, field
         self.to_image = FraunhoferFFT(
             pupil_grid, self.focal_grid, config.science_wavelength, backend
         )
@@ -77,18 +78,31 @@ class FastScienceCamera(ScienceCamera):
             np.asarray(self.lyot_stop.apodization).reshape(pupil_grid.shape), np.complex64
         )
         self.vortex = FastVortex(self.coronagraph, pupil_grid, backend)
-        self._pupil_grid = pupil_grid
         self._shape = pupil_grid.shape
         # HCIPy's ``power``, which the peak was measured in, is the intensity times the pixel area.
         self._pixel_area = float(np.mean(self.focal_grid.weights))
+        self._science_opd = self._science_cache = None  # see _science_field
 
     def _intensity(self, field):
         image = self.to_image(field.reshape(self._shape))
         power = (image.real**2 + image.imag**2).ravel() * self._pixel_area
         return self.backend.to_numpy(power) / self._peak
 
+    def _science_field(self, opd):
+        """The science-wavelength pupil field, computed once for the PSF and the coronagraph."""
+        if self._science_opd is not opd:
+            self._science_opd = opd
+            self._science_cache = self.field.fields(opd[None], self.config.science_wavelength)[0]
+        return self._science_cache
+
     def psf_of_field(self, field) -> np.ndarray:
         return self._intensity(field)
 
     def coronagraphic_of_field(self, field) -> np.ndarray:
         return self._intensity(self.vortex(field.reshape(self._shape)) * self._lyot)
+
+    def psf(self, opd):
+        return self.psf_of_field(self._science_field(opd))
+
+    def coronagraphic(self, opd):
+        return self.coronagraphic_of_field(self._science_field(opd))

@@ -13,6 +13,7 @@ import hcipy
 import numpy as np
 
 from psisim.optics import pupils
+from psisim.optics.pupil_field import wavefront_of
 
 VORTEX_SAMPLING = 32
 
@@ -47,6 +48,7 @@ class ScienceCamera:
 
     def __init__(self, config, pupil_grid, aperture, lyot_stop=None):
         self.config = config
+        self.pupil_grid, self.aperture = pupil_grid, aperture
         wavelength = config.science_wavelength
         self.focal_grid = science_focal_grid(config)
         self.propagator = hcipy.FraunhoferPropagator(pupil_grid, self.focal_grid)
@@ -59,19 +61,30 @@ class ScienceCamera:
         flat = hcipy.Wavefront(aperture, wavelength)
         flat.total_power = 1
         self._peak = _peak_of(self.propagator, flat)
-        self.unaberrated_psf = self.psf(flat)
+        self.unaberrated_psf = self.psf_of_wavefront(flat)
         self.unaberrated_lyot_psf = (
             np.asarray(self.propagator.forward(self.lyot_stop.forward(flat)).power) / self._peak
         )
 
-    def psf(self, wavefront: hcipy.Wavefront) -> np.ndarray:
-        """Non-coronagraphic image, in units of the unaberrated peak."""
+    def psf_of_wavefront(self, wavefront: hcipy.Wavefront) -> np.ndarray:
+        """Non-coronagraphic image of a pupil wavefront, in units of the unaberrated peak."""
         return np.asarray(self.propagator.forward(wavefront).power) / self._peak
 
-    def coronagraphic(self, wavefront: hcipy.Wavefront) -> np.ndarray:
+    def coronagraphic_of_wavefront(self, wavefront: hcipy.Wavefront) -> np.ndarray:
         """Image through the vortex and the Lyot stop, in units of the unaberrated PSF peak."""
         lyot = self.lyot_stop.forward(self.coronagraph.forward(wavefront))
         return np.asarray(self.propagator.forward(lyot).power) / self._peak
+
+    def _wavefront(self, opd: np.ndarray) -> hcipy.Wavefront:
+        return wavefront_of(self.aperture, self.pupil_grid, opd, self.config.science_wavelength)
+
+    def psf(self, opd: np.ndarray) -> np.ndarray:
+        """Non-coronagraphic image (flat) of a pupil wavefront error [m]."""
+        return self.psf_of_wavefront(self._wavefront(opd))
+
+    def coronagraphic(self, opd: np.ndarray) -> np.ndarray:
+        """Coronagraphic image (flat) of a pupil wavefront error [m]."""
+        return self.coronagraphic_of_wavefront(self._wavefront(opd))
 
     @property
     def shape(self) -> tuple[int, int]:

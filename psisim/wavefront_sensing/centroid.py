@@ -13,17 +13,26 @@ from __future__ import annotations
 import numpy as np
 
 from psidesign.budget.tip_tilt_sensing import centroid_noise
+from psisim.optics.pupil_modes import RAD_TO_MAS
 
 
 class CentroidSensor:
-    """Reads tip/tilt angles [rad] with the photon noise of ``photons`` at ``wavelength`` [m]."""
+    """Reads the residual's tip/tilt [rad] with the photon noise of ``photons`` at
+    ``wavelength`` [m] on a telescope of ``diameter`` [m]; ``modes`` (a
+    `psisim.optics.pupil_modes.PupilModes`) give a wavefront's tip/tilt."""
 
-    def __init__(self, wavelength: float, photons: float, diameter: float, rng):
+    outputs = ("centroid",)
+
+    def __init__(self, wavelength: float, photons: float, diameter: float, modes):
         self.noise = centroid_noise(wavelength, photons, diameter)
-        self.rng = rng
+        self.modes = modes
 
-    def measure(self, angles: np.ndarray, noisy: bool = True) -> np.ndarray:
-        """The reading of true angles [rad] (shape (2,)), with noise unless ``noisy`` is false."""
-        if not noisy:
+    def measure(self, wavefront: np.ndarray, rng: np.random.Generator | None) -> dict:
+        """The reading of a residual wavefront [m]: its tip and tilt on the sky [rad]."""
+        return {"centroid": self.read(self.modes.tip_tilt_mas(wavefront) / RAD_TO_MAS, rng)}
+
+    def read(self, angles: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The reading of true angles [rad] (shape (2,)), noiseless without ``rng``."""
+        if rng is None:
             return np.array(angles, dtype=float)
-        return angles + self.rng.normal(scale=self.noise, size=2)
+        return angles + rng.normal(scale=self.noise, size=2)

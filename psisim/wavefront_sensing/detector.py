@@ -16,23 +16,52 @@ from __future__ import annotations
 import numpy as np
 
 
-class WavefrontSensorDetector:
-    """Reads a frame of expected photons per pixel into electrons (see the module docstring)."""
+class DetectorReadout:
+    """Reads a frame of expected photons per pixel into electrons (see the module docstring).
 
-    def __init__(self, config):
-        self.quantum_efficiency = config.wfs_quantum_efficiency
-        self.excess_noise_factor = config.wfs_excess_noise_factor
-        self.read_noise = config.wfs_read_noise
+    Parameters
+    ----------
+    quantum_efficiency : float
+        Share of the photons detected.
+    excess_noise_factor : float
+        The avalanche gain's F (1: none).
+    read_noise : float
+        Electrons RMS per pixel and frame.
+    background_photons : float
+        Sky and warm-optics photons per pixel and frame.
+    dark_electrons : float
+        Dark-current electrons per pixel and frame.
+    """
+
+    def __init__(
+        self,
+        quantum_efficiency: float = 1.0,
+        excess_noise_factor: float = 1.0,
+        read_noise: float = 0.0,
+        background_photons: float = 0.0,
+        dark_electrons: float = 0.0,
+    ):
+        self.quantum_efficiency = quantum_efficiency
+        self.excess_noise_factor = excess_noise_factor
+        self.read_noise = read_noise
         #: Electrons per pixel and frame from the background and the dark current.
-        self.mean_background = (
-            config.wfs_quantum_efficiency * config.wfs_background_photons
-            + config.wfs_dark_electrons
-        )
+        self.mean_background = quantum_efficiency * background_photons + dark_electrons
         self.photon_only = (
             self.quantum_efficiency == 1
             and self.excess_noise_factor == 1
             and self.read_noise == 0
             and self.mean_background == 0
+        )
+
+    @classmethod
+    def of(cls, config) -> DetectorReadout:
+        """The WFS detector of a `psisim.config.SimulationConfig`."""
+        return cls(
+            config.wfs_quantum_efficiency,
+            config.wfs_excess_noise_factor,
+            config.wfs_read_noise,
+            config.wfs_background_photons,
+            config.wfs_dark_electrons,
         )
 
     def read(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -14,7 +14,8 @@ import numpy as np
 
 from psisim.compute.backend import Backend
 from psisim.optics.fraunhofer import FraunhoferFFT
-from psisim.wavefront_sensing.pyramid import PyramidOptics, bin_to_detector, pupil_origins
+from psisim.optics.pupil_field import PupilField
+from psisim.wavefront_sensing.pyramid import PyramidOptics, PyramidParameters, bin_to_detector
 
 
 def separable_factors(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -35,7 +36,7 @@ def separable_factors(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return columns, rows
 
 
-class FastPyramid(PyramidOptics):
+class FastPyramid:
     """The modulated pyramid, HCIPy's shifted-mask method, as separable passes of 1-D FFTs.
 
     Each modulation position k multiplies the focal field (times the field stop and the two
@@ -57,16 +58,25 @@ class FastPyramid(PyramidOptics):
     #: (`psisim.compute.kernels.row_pass`, `column_pass`): PSI-Red's fastest here (BENCHMARKS.md).
     row_block, column_block = 128, 32
 
-    def __init__(self, config, pupil_grid, backend: Backend, detector_region: str = "pupils"):
-        super().__init__(config, pupil_grid, fast_modulation_method=True)
-        self.backend = backend
+    def __init__(
+        self,
+        parameters: PyramidParameters,
+        pupil_grid,
+        backend: Backend,
+        field: PupilField | None = None,
+        detector_region: str = "pupils",
+    ):
+        self.parameters, self.backend = parameters, backend
+        self.field = field  # for `frames`
         xp = backend.xp
-        sensor = self.optics.pyramid_wavefront_sensor
-        focal_grid, wavelength = sensor.focal_grid, config.wfs_wavelength
+        # HCIPy's optics with the shifted pyramids, whose masks this computes with.
+        stock = PyramidOptics(parameters, pupil_grid, method="shifted")
+        self.output_grid = stock.output_grid
+        focal_grid, wavelength = stock.focal_grid, parameters.wavelength
         unit = hcipy.Wavefront(
             hcipy.Field(np.ones(focal_grid.size, complex), focal_grid), wavelength
         )
-        spatial_filter = np.asarray(sensor.spatial_filter.forward(unit).electric_field)
+        spatial_filter = np.asarray(stock.sensor.spatial_filter.forward(unit).electric_field)
         self.to_focal = FraunhoferFFT(pupil_grid, focal_grid, wavelength, backend)
         to_detector = FraunhoferFFT(focal_grid, self.output_grid, wavelength, backend)
         if to_detector.size != self.to_focal.size:
@@ -76,16 +86,15 @@ class FastPyramid(PyramidOptics):
             to_detector.input_ramp
         )
         self._common = xp.asarray(spatial_filter.reshape(size, size) * ramps, np.complex64)
-        # HCIPy keeps the shifted pyramids of its fast method in this (private) list.
         pyramids = np.array(
             [
-                np.asarray(a.forward(unit).electric_field).reshape(size, size)
-                for a in self.optics._pyramid_apodizers
+                np.asarray(mask.forward(unit).electric_field).reshape(size, size)
+                for mask in stock.shifted_masks
             ]
         )
         self._positions = len(pyramids)
         self._masks = None
-        if config.pyramid_faces == 4:
+        if parameters.geometry.faces == 4:
             columns, rows = separable_factors(pyramids)
             distinct, groups = _distinct_rows(rows)
             order = np.argsort(groups, kind="stable")  # positions sharing row transforms
@@ -107,6 +116,12 @@ class FastPyramid(PyramidOptics):
         return self._positions if self._masks is not None else len(self._row_factors)
 
     @property
+    def separable(self) -> bool:
+        """Whether the shifted masks are outer products (the 4-sided pyramid's), computed as
+        row and column passes; else each position is its own pruned 2-D transform."""
+        return self._masks is None
+
+    @property
     def positions(self) -> int:
         """Modulation positions: each takes the column transforms of the kept columns."""
         return self._positions
@@ -114,11 +129,11 @@ class FastPyramid(PyramidOptics):
     def _set_region(self, region: str) -> None:
         """The detector rows and columns computed, as bands of equal length (at the optics'
         sampling): the pupil images' (``pupils``) or the whole frame (``all``)."""
-        b, n = self.config.optics_oversampling, self.output_grid.shape[0]
+        b, n = self.parameters.oversampling, self.output_grid.shape[0]
         if region == "pupils":
-            origins = np.array(pupil_origins(self.config))
+            origins = np.array(self.parameters.geometry.origins())
             self._row_starts, column_starts = (b * np.unique(origins[:, axis]) for axis in (0, 1))
-            self._band = b * self.config.pupil_px
+            self._band = b * self.parameters.geometry.pupil_px
         elif region == "all":
             self._row_starts = column_starts = np.array([0])
             self._band = n
@@ -151,7 +166,7 @@ class FastPyramid(PyramidOptics):
             self._dense_passes(focal, mode, reference, power)
         binned = bin_to_detector(
             xp.swapaxes(power, 1, 2).reshape(batch, -1).astype(np.float64) * self._scale,
-            self.config.optics_oversampling,
+            self.parameters.oversampling,
             xp,
             shape=(self._rows.size, self._columns.size),
         )
@@ -219,6 +234,20 @@ class FastPyramid(PyramidOptics):
                 power += 2 * (reference[k].real * kept.real + reference[k].imag * kept.imag)
             else:
                 reference[k] = kept[0]
+
+    @classmethod
+    def of(cls, config, pupil_grid, backend: Backend, field=None, detector_region="pupils"):
+        return cls(PyramidParameters.of(config), pupil_grid, backend, field, detector_region)
+
+    @property
+    def kept_columns(self) -> int:
+        """Detector columns (at the optics' sampling) the passes compute."""
+        return self._columns.size
+
+    def frames(self, opd):
+        """Noiseless frames for pupil wavefront errors [m], (B, pixels) -> (B, detector), NumPy."""
+        fields = self.field.fields(opd, self.parameters.wavelength)
+        return self.backend.to_numpy(self.image_of_fields(fields))
 
     def image_of_fields(self, fields):
         """Noiseless frames of pupil fields, shape (B, N, N) -> (B, pixels), on the backend."""
