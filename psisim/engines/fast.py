@@ -22,8 +22,6 @@ array module (NumPy with ducc0's FFTs and numba's fused kernels, or CuPy on a GP
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from psisim.compute.backend import Backend, make_backend
@@ -32,12 +30,20 @@ from psisim.control.calibration import tikhonov_inverse
 from psisim.control.reconstructor import loop_reconstructor
 from psisim.control.symmetry import MirrorSymmetry
 from psisim.disturbances.atmosphere import CachedSplineAtmosphere
-from psisim.engines.engine import Engine
+from psisim.engines.assembly import EngineKind, Parts, PushPull, assemble, pupil_of
+from psisim.engines.loop import Loop, LoopOptions
+from psisim.optics.deformable_mirror import InfluenceMirror, make_deformable_mirror
 from psisim.optics.fast_science_camera import FastScienceCamera
+from psisim.optics.pupil_field import PupilField
 from psisim.wavefront_sensing.fast_pyramid import FastPyramid
+from psisim.wavefront_sensing.pyramid import PyramidEstimator
+
+NAME = "fast"
+#: Pokes (or linearised frames) computed together in the calibration.
+CALIBRATION_BATCH = 4
 
 
-def estimate_memory_bytes(config: SimulationConfig, batch: int = 4) -> int:
+def estimate_memory_bytes(config: SimulationConfig, batch: int = CALIBRATION_BATCH) -> int:
     """Peak memory of the fast engine, calibration included: the float32 interaction matrix and
     reconstructor, the float64 normal matrix (twice, while it is made symmetric) and its row
     blocks, and the pyramid's work arrays (the focal fields, their row transforms on the kept
@@ -59,136 +65,145 @@ def _positions_in(order: np.ndarray, indices: np.ndarray) -> np.ndarray:
     return np.array([where[int(value)] for value in indices])
 
 
-class FastEngine(Engine):
-    """The closed loop with FFT optics in complex64 (see the module docstring)."""
+class JacobianCalibration:
+    """Interaction-matrix columns as the Jacobian of the slopes at a flat wavefront: the
+    first-order change of the frame for each actuator's change of phase, (4 pi / lambda) x its
+    influence function (the DM reflects), through the linearised pyramid
+    (`FastPyramid.linear_image_of_fields`) and the quotient rule of the slopes
+    (`PyramidEstimator.slopes_derivative`). With the system's mirror symmetry, each orbit's
+    first actuator's frame gives the others' mirrored (`psisim.control.symmetry`), a quarter of
+    the frames for a 4-fold symmetric system.
 
-    name = "fast"
-    estimate_memory_bytes = staticmethod(estimate_memory_bytes)
-    calibration_batch = 4
-    inverse = staticmethod(tikhonov_inverse)
+    Parameters
+    ----------
+    pyramid : FastPyramid
+    estimator : PyramidEstimator
+    mirror : InfluenceMirror
+        float32.
+    aperture : hcipy.Field
+    pixels_per_actuator : float
+        For the symmetry's check of the actuators' registration.
+    batch : int
+    """
 
-    reconstructor_dtype = np.float32
+    method = "jacobian"
 
     def __init__(
-        self, config, store, progress=None, calibrated=True, backend: Backend | None = None
+        self, pyramid: FastPyramid, estimator, mirror, aperture, pixels_per_actuator, batch
     ):
-        self.backend = backend or make_backend("cpu")
-        super().__init__(config, store, progress, calibrated)
+        self.pyramid, self.estimator, self.mirror = pyramid, estimator, mirror
+        self.aperture, self.pixels_per_actuator, self.batch = aperture, pixels_per_actuator, batch
+        self.symmetry = None  # found by `batches`
+        self._flat_frame = None
 
-    @property
-    def interaction_method(self) -> str:
-        return self.interaction_of(self.config)
-
-    @classmethod
-    def interaction_of(cls, config) -> str:
-        return config.interaction
-
-    def _build_optics(self) -> None:
-        xp = self.backend.xp
-        self.wfs = FastPyramid(self.config, self.pupil_grid, self.backend)
-        self.camera = FastScienceCamera(self.config, self.pupil_grid, self.aperture, self.backend)
-        aperture = np.asarray(self.aperture, dtype=float)
-        amplitude = aperture / math.sqrt(float(np.sum(aperture**2 * self.pupil_grid.weights)))
-        self._amplitude = xp.asarray(amplitude, dtype=np.float32)
-        self._influence = self.influence.astype(np.float32)
-        self._science_opd = self._science_cache = None  # see _science_field
-        self._symmetry = None  # found when the Jacobian calibration needs it
-
-    def loop_reconstructor(self, matrix):
-        return loop_reconstructor(matrix, self.config.reconstructor_precision)
-
-    def stepping(self):
-        """One BLAS thread while the loop steps. The loop's only BLAS products are the vortex's
-        small matrix Fourier transforms, which a second OpenBLAS thread does not speed up and,
-        when anything else runs on the machine (a second run, a Dask worker), makes spin-wait:
-        measured with a run beside it, Keck's vortex took 227 ms instead of 0.43 ms. The
-        calibration's large products, before the loop, keep every thread."""
-        from threadpoolctl import threadpool_limits
-
-        return threadpool_limits(1, user_api="blas")
-
-    # --- the Jacobian calibration --------------------------------------------------------------
-
-    def _prepare_jacobian(self) -> None:
+    def _prepare(self) -> None:
         """The linearisation point (a flat wavefront) and the mirror symmetry of the system."""
-        flat = self._amplitude.reshape(self.pupil_grid.shape).astype(np.complex64)
-        self.wfs.set_linearisation_point(flat)
-        self._flat_frame = self.backend.to_numpy(self.wfs.image_of_fields(flat[None]))[0]
-        detector = 2 * self.config.pupil_separation_px
-        self._symmetry = MirrorSymmetry.of(
-            tuple(self.pupil_grid.shape),
+        pyramid = self.pyramid
+        flat = pyramid.field.flat()
+        pyramid.set_linearisation_point(flat)
+        self._flat_frame = pyramid.backend.to_numpy(pyramid.image_of_fields(flat[None]))[0]
+        detector = pyramid.parameters.geometry.frame_px
+        self.symmetry = MirrorSymmetry.of(
+            pyramid.field.shape,
             self.aperture,
-            self.influence,
+            self.mirror.influence,
             self._flat_frame,
             (detector, detector),
-            self.config.pixels_per_actuator,
+            self.pixels_per_actuator,
         )
 
-    def calibration_batches(self):
-        if self.config.interaction != "jacobian":
-            return super().calibration_batches()
-        self._prepare_jacobian()
-        if self._symmetry is None:
-            return super().calibration_batches()
-        return self._symmetry.batches(self.calibration_batch)
+    def batches(self) -> list[np.ndarray]:
+        """The actuators' batches: by the symmetry's orbits when the system has one."""
+        self._prepare()
+        if self.symmetry is None:
+            count, size = self.mirror.actuator_count, self.batch
+            return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+        return self.symmetry.batches(self.batch)
 
-    def interaction_columns(self, indices):
-        """Columns by push-pull, or as the Jacobian of the slopes at a flat wavefront: the
-        first-order change of the frame for each actuator's change of phase, (4 pi / lambda) x
-        its influence function (the DM reflects), through the linearised pyramid
-        (`FastPyramid.linear_image_of_fields`) and the quotient rule of the slopes
-        (`PyramidEstimator.slopes_derivative`). With the system's mirror symmetry, each orbit's
-        first actuator's frame gives the others' mirrored (`psisim.control.symmetry`)."""
-        if self.config.interaction != "jacobian":
-            return super().interaction_columns(indices)
-        if self._symmetry is None:
+    def columns(self, indices: np.ndarray, mirrored: bool = True) -> np.ndarray:
+        """Columns (slopes, len(indices)) of actuators ``indices``; ``mirrored=False``: each
+        actuator's own linearised frame, whatever the symmetry."""
+        if self._flat_frame is None:
+            self._prepare()
+        if self.symmetry is None or not mirrored:
             frames = self._linear_frames(indices)
         else:
-            order, frames = self._symmetry.expand(indices, self._linear_frames)
+            order, frames = self.symmetry.expand(indices, self._linear_frames)
             frames = frames[_positions_in(order, indices)]
         return self.estimator.slopes_derivative(self._flat_frame, frames)
 
     def _linear_frames(self, indices) -> np.ndarray:
         """First-order frame changes per metre of stroke of actuators, (len(indices), pixels)."""
-        xp = self.backend.xp
-        wavenumber = np.float32(4 * np.pi / self.config.wfs_wavelength)
-        influence = xp.asarray(self._influence[:, indices].toarray().T)
-        changes = (1j * wavenumber) * influence * self._amplitude
-        changes = changes.reshape(len(indices), *self.pupil_grid.shape).astype(np.complex64)
-        return self.backend.to_numpy(self.wfs.linear_image_of_fields(changes))
+        pyramid = self.pyramid
+        xp, field = pyramid.backend.xp, pyramid.field
+        wavenumber = np.float32(4 * np.pi / pyramid.parameters.wavelength)
+        influence = xp.asarray(self.mirror.matrix[:, indices].toarray().T)
+        changes = (1j * wavenumber) * influence * field.amplitude
+        changes = changes.reshape(len(indices), *field.shape).astype(np.complex64)
+        return pyramid.backend.to_numpy(pyramid.linear_image_of_fields(changes))
 
-    def _make_atmosphere(self, seeds):
-        return CachedSplineAtmosphere(
-            self.config, self.pupil_grid, self._modes, self._weights, seeds
+
+def stepping():
+    """One BLAS thread while the loop steps. The loop's only BLAS products are the vortex's
+    small matrix Fourier transforms, which a second OpenBLAS thread does not speed up and,
+    when anything else runs on the machine (a second run, a Dask worker), makes spin-wait:
+    measured with a run beside it, Keck's vortex took 227 ms instead of 0.43 ms. The
+    calibration's large products, before the loop, keep every thread."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
+def parts(config: SimulationConfig, backend: Backend | None = None) -> Parts:
+    """The fast engine's parts of ``config`` (see the module docstring)."""
+    backend = backend or make_backend("cpu")
+    grid, aperture, modes = pupil_of(config)
+    field = PupilField(aperture, grid, backend)
+    mirror = InfluenceMirror(make_deformable_mirror(config, grid, aperture), np.float32)
+    pyramid = FastPyramid.of(config, grid, backend, field)
+    estimator = PyramidEstimator.of(config)
+    probe = config.probe_fraction * config.wfs_wavelength
+
+    def calibrator(frames, estimator):
+        if config.interaction == "jacobian":
+            return JacobianCalibration(
+                pyramid, estimator, mirror, aperture, config.pixels_per_actuator, CALIBRATION_BATCH
+            )
+        return PushPull(
+            frames, estimator.raw_slopes, mirror.actuator_count, probe, CALIBRATION_BATCH
         )
 
-    def surface(self, actuators):
-        return self._influence @ np.asarray(actuators, np.float32)
+    return Parts(
+        name=NAME,
+        grid=grid,
+        aperture=aperture,
+        modes=modes,
+        mirror=mirror,
+        optics=pyramid,
+        estimator=estimator,
+        camera=FastScienceCamera(config, grid, aperture, backend, field),
+        atmosphere=CachedSplineAtmosphere,
+        calibrator=calibrator,
+        inverse=tikhonov_inverse,
+        reconstructor_dtype=np.float32,
+        loop_reconstructor=lambda matrix: loop_reconstructor(
+            matrix, config.reconstructor_precision
+        ),
+        stepping=stepping,
+    )
 
-    def calibration_frames(self, actuators):
-        surfaces = (self._influence @ np.asarray(actuators, np.float32).T).T
-        return self.frames(2 * surfaces)
 
-    def _fields(self, opd, wavelength: float):
-        """Unit-power pupil fields (B, N, N) for wavefront errors (B, px) [m]."""
-        xp = self.backend.xp
-        phase = xp.asarray(opd, dtype=np.float32) * np.float32(2 * np.pi / wavelength)
-        fields = self._amplitude * (xp.cos(phase) + 1j * xp.sin(phase))
-        return fields.reshape(len(fields), *self.pupil_grid.shape)
+def build(
+    config: SimulationConfig,
+    store,
+    progress=None,
+    calibrated: bool = True,
+    options: LoopOptions | None = None,
+    backend: Backend | None = None,
+) -> Loop:
+    """The fast engine's loop of ``config`` (see `psisim.engines.assembly.assemble`)."""
+    KIND.check_memory(config)
+    return assemble(config, parts(config, backend), store, progress, calibrated, options)
 
-    def frames(self, opd):
-        fields = self._fields(opd, self.config.wfs_wavelength)
-        return self.backend.to_numpy(self.wfs.image_of_fields(fields))
 
-    def _science_field(self, opd):
-        """The science-wavelength pupil field, computed once for the PSF and the coronagraph."""
-        if self._science_opd is not opd:
-            self._science_opd = opd
-            self._science_cache = self._fields(opd[None], self.config.science_wavelength)[0]
-        return self._science_cache
-
-    def psf(self, opd):
-        return self.camera.psf_of_field(self._science_field(opd))
-
-    def coronagraphic(self, opd):
-        return self.camera.coronagraphic_of_field(self._science_field(opd))
+KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: config.interaction, build)

@@ -2,22 +2,24 @@
 
 HCIPy's DeformableMirror (its surface), its modulated pyramid with the default tilted-input
 modulation, its Fraunhofer propagators and vortex coronagraph, complex128 throughout, one poke at a
-time in the calibration and HCIPy's SVD-based `inverse_tikhonov`. The loop is
-`psisim.engines.engine.Engine`'s. This engine is the ground truth for faster engines: it is written
-to be right and readable.
+time in the calibration and HCIPy's SVD-based `inverse_tikhonov`. The loop is every engine's
+(`psisim.engines.assembly.assemble`). This engine is the ground truth for faster engines: it is
+written to be right and readable.
 """
 
 from __future__ import annotations
 
 import math
 
-import hcipy
-import numpy as np
-
 from psisim.config import SimulationConfig
-from psisim.engines.engine import Engine
+from psisim.disturbances.atmosphere import Atmosphere
+from psisim.engines.assembly import EngineKind, Parts, PushPull, assemble, pupil_of
+from psisim.engines.loop import Loop, LoopOptions
+from psisim.optics.deformable_mirror import StockMirror, make_deformable_mirror
 from psisim.optics.science_camera import ScienceCamera
-from psisim.wavefront_sensing.pyramid import PyramidOptics
+from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidOptics
+
+NAME = "reference"
 
 
 def estimate_memory_bytes(config: SimulationConfig) -> int:
@@ -36,45 +38,45 @@ def estimate_memory_bytes(config: SimulationConfig) -> int:
     return int(dense + influence + pyramid + 512 * 1024**2)  # plus the interpreter and HCIPy
 
 
-class ReferenceEngine(Engine):
-    """The closed loop from stock HCIPy components (see the module docstring).
+def parts(config: SimulationConfig, fast_modulation_method: bool = False) -> Parts:
+    """The reference engine's parts of ``config``: HCIPy's DM surface, its pyramid optics
+    (``fast_modulation_method``: its shifted-pyramid modulation instead of tilted inputs, the
+    modulation the fast engine computes, for comparing the two engines one to one; calibrated
+    on its own), its propagators and vortex; push-pull pokes one at a time, HCIPy's SVD-based
+    Tikhonov inverse."""
+    grid, aperture, modes = pupil_of(config)
+    mirror = StockMirror(make_deformable_mirror(config, grid, aperture))
+    method = "shifted" if fast_modulation_method else "tilted"
+    probe = config.probe_fraction * config.wfs_wavelength
+    return Parts(
+        name="reference-shifted" if fast_modulation_method else NAME,
+        grid=grid,
+        aperture=aperture,
+        modes=modes,
+        mirror=mirror,
+        optics=PyramidOptics.of(config, grid, aperture, method),
+        estimator=PyramidEstimator.of(config),
+        camera=ScienceCamera(config, grid, aperture),
+        atmosphere=Atmosphere,
+        calibrator=lambda frames, estimator: PushPull(
+            frames, estimator.raw_slopes, mirror.actuator_count, probe
+        ),
+    )
 
-    ``fast_modulation_method=True`` uses HCIPy's shifted-pyramid modulation instead of tilted
-    inputs: the modulation the fast engine computes, for comparing the two engines one to one.
-    """
 
-    name = "reference"
-    estimate_memory_bytes = staticmethod(estimate_memory_bytes)
+def build(
+    config: SimulationConfig,
+    store,
+    progress=None,
+    calibrated: bool = True,
+    options: LoopOptions | None = None,
+    fast_modulation_method: bool = False,
+) -> Loop:
+    """The reference engine's loop of ``config`` (see `psisim.engines.assembly.assemble`)."""
+    KIND.check_memory(config)
+    return assemble(
+        config, parts(config, fast_modulation_method), store, progress, calibrated, options
+    )
 
-    def __init__(
-        self, config, store, progress=None, calibrated=True, fast_modulation_method: bool = False
-    ):
-        self.fast_modulation_method = fast_modulation_method
-        if fast_modulation_method:  # HCIPy's shifted-pyramid modulation; its own calibration
-            self.name = "reference-shifted"
-        super().__init__(config, store, progress, calibrated)
 
-    def _build_optics(self) -> None:
-        self.wfs = PyramidOptics(self.config, self.pupil_grid, self.fast_modulation_method)
-        self.camera = ScienceCamera(self.config, self.pupil_grid, self.aperture)
-
-    def surface(self, actuators):
-        self.deformable_mirror.actuators = actuators
-        return np.asarray(self.deformable_mirror.surface)
-
-    def _wavefront(self, opd: np.ndarray, wavelength: float) -> hcipy.Wavefront:
-        """Unit-power pupil field with a wavefront error [m]."""
-        field = self.aperture * np.exp(2j * np.pi / wavelength * opd)
-        wavefront = hcipy.Wavefront(hcipy.Field(field, self.pupil_grid), wavelength)
-        wavefront.total_power = 1
-        return wavefront
-
-    def frames(self, opd):
-        wavelength = self.config.wfs_wavelength
-        return np.array([self.wfs.image(self._wavefront(o, wavelength)) for o in opd])
-
-    def psf(self, opd):
-        return self.camera.psf(self._wavefront(opd, self.config.science_wavelength))
-
-    def coronagraphic(self, opd):
-        return self.camera.coronagraphic(self._wavefront(opd, self.config.science_wavelength))
+KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: "push-pull", build)

@@ -1,0 +1,340 @@
+"""What every engine shares: the parts an engine makes its own way (`Parts`), and `assemble`,
+which calibrates them and wires them into a `psisim.engines.loop.Loop` with the disturbances, the
+controllers and the random streams.
+
+Engines differ only in how they compute the DM surface, the WFS frames, the science images and
+the calibration's interaction columns; the loop, its seeding and its controllers are the same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass
+
+import numpy as np
+
+from psidesign.errors import DesignError
+from psisim.config import SimulationConfig, available_memory_bytes
+from psisim.control.calibration import CalibrationStore, calibrate, push_pull_columns
+from psisim.control.controllers import Integrator
+from psisim.disturbances.aberrations import Aberrations, StaticWavefront
+from psisim.disturbances.atmosphere import Turbulence
+from psisim.disturbances.vibrations import ImageMotion, Vibrations
+from psisim.engines.loop import Calibration, Loop, LoopOptions
+from psisim.optics import pupils
+from psisim.optics.deformable_mirror import InfluenceMirror
+from psisim.optics.pupil_modes import RAD_TO_MAS, PupilModes
+from psisim.optics.tip_tilt_mirror import TipTiltMirror
+from psisim.wavefront_sensing.centroid import CentroidSensor
+from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidSensor
+
+#: The random streams after the layers' (one per layer first): spawned children of the seed
+#: depend only on their index, so adding a stream leaves the others as they were.
+STREAMS = ("pyramid noise", "aberrations", "vibrations", "centroid noise")
+
+
+def random_streams(seed: int, layers: int) -> tuple[list, dict]:
+    """The seed's streams: one per turbulent layer, then each of `STREAMS` by name."""
+    seeds = np.random.SeedSequence(seed).spawn(layers + len(STREAMS))
+    return seeds[:layers], dict(zip(STREAMS, seeds[layers:], strict=True))
+
+
+@dataclass(frozen=True)
+class EngineKind:
+    """An engine as the command line and the calibration store know it.
+
+    Parameters
+    ----------
+    name : str
+    estimate_memory_bytes : callable
+        ``(config) -> bytes``: the engine's peak memory, calibration included.
+    interaction : callable
+        ``(config) -> str``: how it measures the interaction matrix of ``config``.
+    build : callable
+        ``(config, store, progress=None, calibrated=True, options=LoopOptions()) -> Loop``.
+    """
+
+    name: str
+    estimate_memory_bytes: Callable[[SimulationConfig], int]
+    interaction: Callable[[SimulationConfig], str]
+    build: Callable[..., Loop]
+
+    def calibration_key(self, config: SimulationConfig) -> str:
+        """`SimulationConfig.calibration_key` with this engine's way of measuring."""
+        return dataclasses.replace(config, interaction=self.interaction(config)).calibration_key
+
+    def store_key(self, config: SimulationConfig) -> str:
+        """The key of ``config``'s calibration products in a `CalibrationStore`."""
+        return f"{self.name}-{self.calibration_key(config)}"
+
+    def check_memory(self, config: SimulationConfig) -> None:
+        """Refuse a configuration whose estimated memory exceeds what this machine has."""
+        needed, available = self.estimate_memory_bytes(config), available_memory_bytes()
+        if needed > 0.9 * available:
+            gib = 1024**3
+            raise DesignError(
+                f"{config.system}: the {self.name} engine needs an estimated "
+                f"{needed / gib:.1f} GiB ({config.actuators_across} actuators, "
+                f"{config.pupil_px} px pupils), more than the {available / gib:.1f} GiB of this "
+                "machine"
+            )
+
+
+def engine_kind(name: str) -> EngineKind:
+    """The engine called ``name``: ``fast`` (`psisim.engines.fast`) or ``reference``."""
+    if name == "reference":
+        from psisim.engines import reference
+
+        return reference.KIND
+    if name == "fast":
+        from psisim.engines import fast
+
+        return fast.KIND
+    raise ValueError(f"unknown engine {name!r}")
+
+
+class PushPull:
+    """Interaction-matrix columns by push-pull pokes, ``batch`` actuators a frame batch
+    (`psisim.control.calibration.push_pull_columns`; each poke its own frame, so exact)."""
+
+    method = "push-pull"
+
+    def __init__(self, frames, raw_slopes, actuators: int, probe: float, batch: int = 1):
+        self.frames, self.raw_slopes = frames, raw_slopes
+        self.actuators, self.probe, self.batch = actuators, probe, batch
+
+    def batches(self) -> list[np.ndarray]:
+        """Actuator indices measured together, ``batch`` at a time."""
+        count, size = self.actuators, self.batch
+        return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+
+    def columns(self, indices: np.ndarray) -> np.ndarray:
+        """Columns (slopes, len(indices)) of actuators ``indices``."""
+        return push_pull_columns(self.frames, self.raw_slopes, indices, self.actuators, self.probe)
+
+
+@dataclass
+class Parts:
+    """What an engine makes its own way.
+
+    Parameters
+    ----------
+    name : str
+        The store key's prefix (``fast``, ``reference``, ``reference-shifted``).
+    grid, aperture
+        The pupil grid and the telescope's transmission on it.
+    modes : PupilModes
+    mirror : InfluenceMirror
+        The DM (``surface``, ``surfaces``, ``influence``).
+    optics
+        The WFS optics: ``frames(wavefronts)`` (noiseless detector frames).
+    estimator : PyramidEstimator
+    camera
+        The science camera: ``psf(wavefront)``, ``coronagraphic(wavefront)``.
+    atmosphere : type
+        The `Atmosphere` class that computes the layers' phase.
+    calibrator : callable
+        ``calibrator(frames, estimator) -> PushPull`` or a like: ``method``, ``batches()``,
+        ``columns(indices)``, for the DM's calibration frames ``frames(actuators)``.
+    inverse : callable, optional
+        The Tikhonov inverse ``inverse(matrix, rcond)``; None: `hcipy.inverse_tikhonov`.
+    reconstructor_dtype : numpy dtype
+    loop_reconstructor : callable, optional
+        The calibrated matrix as the loop reads it (its storage precision); None: as it is.
+    stepping : callable
+        The context the steps run in.
+    """
+
+    name: str
+    grid: object
+    aperture: object
+    modes: PupilModes
+    mirror: InfluenceMirror
+    optics: object
+    estimator: PyramidEstimator
+    camera: object
+    atmosphere: type
+    calibrator: Callable
+    inverse: Callable | None = None
+    reconstructor_dtype: type = np.float64
+    loop_reconstructor: Callable | None = None
+    stepping: Callable = nullcontext
+
+
+def pupil_of(config: SimulationConfig):
+    """The pupil grid, the aperture and its modes."""
+    grid = pupils.make_pupil_grid(config)
+    aperture = pupils.telescope_aperture(config, grid)
+    return grid, aperture, PupilModes(grid, aperture)
+
+
+def leave_tip_tilt(matrix: np.ndarray, influence, modes: PupilModes, rows: int = 512) -> None:
+    """Make the DM's reconstructor leave tip and tilt to the tip/tilt mirror, in place: from
+    every command it gives, take out the actuator pattern of tip and tilt, so that the DM's
+    surface has none. With M the tip/tilt coefficients of each actuator's surface (2 x
+    actuators) and A = M^T (M M^T)^-1 (the patterns, each actuator in proportion to the
+    mode under it: M A = 1), the reconstructor becomes (1 - A M) R, and M (1 - A M) = 0.
+    Otherwise the two loops would both correct tip/tilt, the DM through the uneven slope
+    response at the pupil's edge."""
+    overlap = (influence.T @ (modes.weights[:, None] * modes.tip_tilt.T)).T
+    patterns = overlap.T @ np.linalg.inv(overlap @ overlap.T)
+    tip_tilt_of_commands = overlap @ matrix  # (2, slopes)
+    for start in range(0, matrix.shape[0], rows):
+        block = slice(start, start + rows)
+        matrix[block] -= (patterns[block] @ tip_tilt_of_commands).astype(matrix.dtype)
+
+
+def tip_tilt_reconstructor(optics, estimator, mirror: TipTiltMirror, probe: float) -> np.ndarray:
+    """The 2 x 2 inverse of the slopes' means' response to the tip/tilt mirror, by push-pull
+    of ``probe`` [m RMS] on each axis (noiseless frames)."""
+    columns = []
+    for axis in range(2):
+        commands = np.zeros((2, 2))
+        commands[:, axis] = (probe, -probe)
+        frames = optics.frames(np.array([2 * mirror.surface(c) for c in commands]))
+        plus, minus = (estimator.slopes_and_means(f)[-2:] for f in frames)
+        columns.append((plus - minus) / (2 * probe))
+    return np.linalg.inv(np.array(columns).T)
+
+
+def calibration_frames(parts: Parts) -> Callable[[np.ndarray], np.ndarray]:
+    """The WFS frames of DM shapes alone, (B, actuators) -> (B, pixels) (the DM reflects: twice
+    its surface)."""
+
+    def frames(actuators):
+        return parts.optics.frames(2 * parts.mirror.surfaces(actuators))
+
+    return frames
+
+
+def calibrator_of(parts: Parts):
+    """The engine's way of measuring the interaction matrix of its parts."""
+    return parts.calibrator(calibration_frames(parts), parts.estimator)
+
+
+def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
+    """The DM's reconstructor (the estimator's reference slopes set) and its `Calibration`."""
+    estimator, mirror, frames = parts.estimator, parts.mirror, calibration_frames(parts)
+
+    def flat_slopes():
+        return estimator.raw_slopes(frames(np.zeros((1, mirror.actuator_count)))[0])
+
+    calibrator = calibrator_of(parts)
+    key = (
+        f"{parts.name}-{dataclasses.replace(config, interaction=calibrator.method).calibration_key}"
+    )
+    if calibrated:
+        matrix, estimator.reference_slopes, reused = calibrate(
+            calibrator.columns,
+            flat_slopes,
+            mirror.actuator_count,
+            config.rcond,
+            store,
+            key,
+            batches=calibrator.batches,
+            inverse=parts.inverse,
+            progress=progress,
+        )
+    else:  # for timing only: a reconstructor of the right shape, all zeros
+        estimator.reference_slopes = flat_slopes()
+        shape = (mirror.actuator_count, estimator.reference_slopes.size)
+        matrix = np.empty(shape, parts.reconstructor_dtype)
+        matrix.fill(0)  # written, so its memory is real (np.zeros maps it lazily)
+        reused = False
+    record = Calibration(key, calibrator.method, reused, matrix.shape[0], matrix.shape[1])
+    return matrix, record
+
+
+def assemble(
+    config: SimulationConfig,
+    parts: Parts,
+    store: CalibrationStore | None,
+    progress=None,
+    calibrated: bool = True,
+    options: LoopOptions | None = None,
+) -> Loop:
+    """Calibrate an engine's parts and wire them into the loop of ``config``.
+
+    ``calibrated=False`` skips the calibration and uses a zero reconstructor of the right shape:
+    the loop then does not correct anything, and is only good for timing a step.
+    """
+    matrix, calibration = _calibrated(config, parts, store, progress, calibrated)
+    modes, mirror = parts.modes, parts.mirror
+    if config.tip_tilt_gain > 0:
+        leave_tip_tilt(matrix, mirror.influence, modes)
+    pyramid = PyramidSensor(parts.optics, parts.estimator)
+    stored = parts.loop_reconstructor(matrix) if parts.loop_reconstructor else matrix
+    controllers = [
+        Integrator(
+            stored,
+            config.gain,
+            config.delay_frames,
+            mirror.surface,
+            parts.reconstructor_dtype,
+            sensor="pyramid",
+        )
+    ]
+    layer_seeds, streams = random_streams(config.seed, len(config.layers))
+    sensors = {"pyramid": pyramid}
+    noise = {"pyramid": np.random.default_rng(streams["pyramid noise"])}
+    tip_tilt_mirror = None
+    if config.tip_tilt_gain > 0:
+        tip_tilt_mirror = TipTiltMirror(modes)
+        if config.tip_tilt_sensor == "separate":
+            sensors["centroid"] = CentroidSensor(
+                config.tip_tilt_wavelength, config.tip_tilt_photons, config.diameter, modes
+            )
+            noise["centroid"] = np.random.default_rng(streams["centroid noise"])
+            # Its reading is the residual's angle on the sky: the mirror's surface coefficients
+            # that take it out, the wavefront twice them.
+            reconstructor, reads = np.diag(RAD_TO_MAS / (2 * modes.mas_per_coefficient)), "centroid"
+        else:
+            probe = config.probe_fraction * config.wfs_wavelength
+            reconstructor = tip_tilt_reconstructor(
+                parts.optics, parts.estimator, tip_tilt_mirror, probe
+            )
+            reads = "pyramid_means"
+        controllers.append(
+            Integrator(
+                reconstructor,
+                config.tip_tilt_gain,
+                config.tip_tilt_delay_frames,
+                tip_tilt_mirror.surface,
+                sensor=reads,
+            )
+        )
+    segments = (
+        pupils.segment_matrix(config, parts.grid) if (config.segment_piston_rms > 0) else None
+    )
+    disturbances = {
+        "atmosphere": parts.atmosphere(Turbulence.of(config), parts.grid, layer_seeds, modes),
+        "aberrations": Aberrations(
+            config,
+            parts.grid,
+            parts.aperture,
+            segments,
+            np.random.default_rng(streams["aberrations"]),
+        ),
+    }
+    options = options or LoopOptions()
+    if options.static_wavefront is not None:
+        disturbances["static"] = StaticWavefront(options.static_wavefront)
+    vibrations = Vibrations.of(config, np.random.default_rng(streams["vibrations"]))
+    return Loop(
+        frame_rate=config.frame_rate,
+        modes=modes,
+        disturbances=disturbances,
+        image_motion=ImageMotion(vibrations, modes) if vibrations else None,
+        sensors=sensors,
+        noise=noise,
+        controllers=controllers,
+        deformable_mirror=mirror,
+        camera=parts.camera,
+        calibration=calibration,
+        substeps=config.tip_tilt_rate,
+        tip_tilt_mirror=tip_tilt_mirror,
+        stepping=parts.stepping,
+        options=options,
+    )
