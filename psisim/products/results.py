@@ -161,16 +161,20 @@ def compare_runs(results, reference: str, other: str) -> dict:
 
 
 def current_config_hash(record: dict) -> str | None:
-    """The hash of the configuration the run's command resolves to with today's definitions,
-    or None where the command no longer resolves (a definition file gone, an option renamed)."""
-    from psisim.cli import build_parser, simulation_config_of
+    """The hash of the configuration the run's request (``request``, or for older records the
+    request of its recorded command) resolves to with today's definitions, or None where it no
+    longer resolves (a definition file gone, an override no longer valid)."""
+    from psisim.request import RunRequest
 
-    command = record.get("command") or []
     try:
-        with contextlib.redirect_stderr(io.StringIO()):  # argparse's usage lines: not ours
-            args = build_parser().parse_args(command[1:])
-        return simulation_config_of(args, args.scenario, args.duration, args.seed).config_hash
-    except (SystemExit, DesignError, AttributeError, OSError):
+        request = record.get("request")
+        if request is not None:
+            request = RunRequest.from_dict(request)
+        else:
+            request = RunRequest.from_command(record.get("command") or [])
+        with contextlib.redirect_stderr(io.StringIO()):
+            return request.config().config_hash
+    except (DesignError, ValueError, TypeError, OSError):
         return None
 
 

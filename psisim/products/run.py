@@ -1,6 +1,7 @@
 """A simulation run and its folder: configuration, checkpoints, telemetry and images.
 
 The folder holds
+
 - ``run.json``: the resolved configuration, its hash, the seed, software versions, wall time and
   status (``interrupted`` until the run has written all its products, then ``complete``), the
   loop's health (`loop_health`: whether the residual diverged) and, for runs started from a
@@ -37,6 +38,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import astropy
@@ -166,11 +168,23 @@ class _CheckpointUnpickler(pickle.Unpickler):
         return super().find_class(_MODULES_BEFORE_PACKAGES.get(module, module), name)
 
 
+#: The layout of a checkpoint's state: 1 (no ``version`` key) the engine's state before the
+#: loop of components, 2 the `psisim.engines.loop.Loop`'s; both restore the same keys.
+CHECKPOINT_VERSION = 2
+
+
 def read_checkpoint(path: Path):
     """A checkpoint's or a finished segment's pickled state, written by this or an earlier
-    version of the package layout."""
+    version of the package layout; one of a later version than this package's is refused."""
     with Path(path).open("rb") as handle:
-        return _CheckpointUnpickler(handle).load()
+        state = _CheckpointUnpickler(handle).load()
+    version = state.get("version", 1) if isinstance(state, dict) else 1
+    if version > CHECKPOINT_VERSION:
+        raise DesignError(
+            f"{path}: a checkpoint of layout version {version}, newer than this psisim's "
+            f"({CHECKPOINT_VERSION}); resume it with the psisim that wrote it"
+        )
+    return state
 
 
 def _write_json(path: Path, document: dict) -> None:
@@ -383,10 +397,12 @@ class Run:
         command: list[str],
         resume: bool,
         definition: dict | None = None,
+        request: dict | None = None,
     ) -> SimulationConfig:
         """Check the folder and return the configuration to run (the stored one on resume);
         ``definition`` is the system and scenario as used (`psisim.config.recorded_definition`;
-        None: a built-in system, named in the configuration)."""
+        None: a built-in system, named in the configuration); ``request`` what was asked
+        (`psisim.request.RunRequest.to_dict`), from which today's definitions resolve it."""
         record = self.record
         if resume:
             if record is None:
@@ -412,73 +428,74 @@ class Run:
                 "machine": machine_description(),
                 "command": command,
                 "started": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                "checkpoint_layout": CHECKPOINT_VERSION,
                 "wall_time_s": 0.0,
             }
-            | ({"definition": definition} if definition is not None else {}),
+            | ({"definition": definition} if definition is not None else {})
+            | ({"request": request} if request is not None else {}),
         )
         return config
 
-    def execute(self, engine, progress=None) -> dict:
-        """Run (or resume) the loop to the end and write the products."""
-        config = engine.config
+    def execute(self, loop, config: SimulationConfig, progress=None) -> dict:
+        """Run (or resume) ``loop``, the loop of ``config``, to the end and write the products."""
         record = self.record
-        accumulator = Accumulator(engine.camera.shape, config.steps_per_second)
+        accumulator = Accumulator(loop.camera.shape, config.steps_per_second)
         checkpoint = self.folder / CHECKPOINT_FILE
         if checkpoint.exists():
             saved = read_checkpoint(checkpoint)
-            engine.restore(saved["engine"])
+            loop.restore(saved["engine"])
             accumulator = saved["accumulator"]
         interval = max(1, round(config.checkpoint_interval * config.frame_rate))
         wall_start, wall_before = time.perf_counter(), record.get("wall_time_s", 0.0)
         if progress is not None:
-            progress(engine.step_index)
+            progress(loop.step_index)
         try:
-            with engine.stepping(), held_interrupts() as interrupted:
-                while engine.step_index < config.steps:
-                    accumulator.add(engine.step())
+            with loop.stepping(), held_interrupts() as interrupted:
+                while loop.step_index < config.steps:
+                    accumulator.add(loop.step())
                     if progress is not None:
                         progress(1)
-                    if engine.step_index % interval == 0 and engine.step_index < config.steps:
-                        self._checkpoint(engine, accumulator)
+                    if loop.step_index % interval == 0 and loop.step_index < config.steps:
+                        self._checkpoint(loop, accumulator)
                     if interrupted():
                         raise KeyboardInterrupt
         except KeyboardInterrupt:
-            self._checkpoint(engine, accumulator)
+            self._checkpoint(loop, accumulator)
             record["wall_time_s"] = wall_before + time.perf_counter() - wall_start
             self.write_record(record)
             raise
         accumulator.close_plane()
         record["wall_time_s"] = wall_before + time.perf_counter() - wall_start
-        return self.finish(engine, accumulator, record)
+        return self.finish(loop, config, accumulator, record)
 
     def write_record(self, record: dict) -> None:
         _write_json(self.folder / RUN_FILE, record)
 
-    def finish(self, engine, accumulator, record: dict) -> dict:
+    def finish(self, loop, config: SimulationConfig, accumulator, record: dict) -> dict:
         """Write the products of the run's whole loop (``accumulator``), mark it complete."""
-        self._write_products(engine, accumulator)
+        self._write_products(loop, config, accumulator)
         record.setdefault("machine", machine_description())  # records made before it was kept
         record.update(
             loop=loop_health(accumulator.telemetry["wfe_nm"]),
             tip_tilt_residual_mas=tip_tilt_residual(accumulator.telemetry),
             status="complete",
             finished=datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            calibration_reused=engine.calibration_reused,
+            calibration_reused=loop.calibration.reused,
         )
         self.write_record(record)
         (self.folder / CHECKPOINT_FILE).unlink(missing_ok=True)
         write_report_section(self.folder)
         return record
 
-    def _checkpoint(self, engine, accumulator) -> None:
-        state = {"engine": engine.state(), "accumulator": accumulator}
+    def _checkpoint(self, loop, accumulator) -> None:
+        state = {"version": CHECKPOINT_VERSION, "engine": loop.state(), "accumulator": accumulator}
         write_atomically(
             self.folder / CHECKPOINT_FILE,
             lambda tmp: tmp.write_bytes(pickle.dumps(state, protocol=5)),
         )
 
-    def _write_products(self, engine, accumulator) -> None:
-        config, camera = engine.config, engine.camera
+    def _write_products(self, loop, config: SimulationConfig, accumulator) -> None:
+        camera = loop.camera
         table = Table(
             {column: np.array(values) for column, values in accumulator.telemetry.items()}
         )
@@ -517,7 +534,7 @@ class Run:
             accumulator.last,
             config,
             camera,
-            engine.estimator.slope_maps,
+            loop.pyramid.estimator.slope_maps,
         )
 
 
@@ -526,21 +543,117 @@ def command_line() -> list[str]:
     return [Path(sys.argv[0]).name, *sys.argv[1:]]
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run folder gets: its complete run kept as it is (``kept``), or the loop of
+    ``config`` run with ``engine`` (``resumed`` from its checkpoint or segments, or started),
+    in ``segments`` (count, burn-in [s]) or not (None)."""
+
+    run: Run
+    config: SimulationConfig | None
+    engine: str
+    kept: bool = False
+    resumed: bool = False
+    segments: tuple[int, float] | None = None
+
+
+def _segmenting(config, record: dict, segments, burn_in: float, resumed: bool):
+    """(segments, burn-in [s]) of a segmented run, or None: as asked for a new run (checked
+    before anything is written), as recorded on a resumed one (where a different count is
+    refused)."""
+    from psisim.studies.segments import segment_bounds
+
+    recorded = record.get("segments")
+    if recorded is not None:
+        if segments not in (None, recorded["count"]):
+            raise DesignError(
+                f"--segments {segments}: this run was started as {recorded['count']} "
+                "segments; resume it with those"
+            )
+        return recorded["count"], recorded["burn_in_s"]
+    if segments is None:
+        return None
+    if resumed:
+        raise DesignError("--segments: this run was started unsegmented; resume it without")
+    if burn_in < 0:
+        raise DesignError(f"--burn-in {burn_in:g}: must be zero or more seconds")
+    segment_bounds(config, segments)  # refuses a count the run cannot be cut into
+    return segments, burn_in
+
+
+def plan_run(
+    folder,
+    config: SimulationConfig | None,
+    engine: str = "fast",
+    *,
+    reuse: bool = False,
+    resume: bool = False,
+    segments: int | None = None,
+    burn_in: float = 0.1,
+    store=None,
+    command: list[str] | None = None,
+    definition: dict | None = None,
+    request: dict | None = None,
+) -> RunPlan:
+    """Decide what ``folder`` gets, the one place that does (`RunPlan`), and write the record of
+    a new run: ``reuse`` keeps a complete run of ``config`` and resumes an interrupted one,
+    refusing another configuration's; ``resume`` goes on with the folder's run (``config`` not
+    needed); otherwise a new run is started, its memory, segments and stored calibration
+    (``store``) checked before anything is written."""
+    from psisim.engines.assembly import engine_kind
+
+    run, command = Run(folder), command or command_line()
+    kept = run.record if reuse and not resume else None
+    if kept is not None:
+        if kept.get("config_hash") != config.config_hash:
+            raise DesignError(
+                f"--reuse: {run.folder} holds a run of another configuration; remove it to start "
+                "afresh"
+            )
+        if kept["status"] == "complete":
+            return RunPlan(run, None, kept["engine"], kept=True)
+        resume = True  # the same configuration, interrupted: go on with it
+    if resume:
+        layout = run.record.get("checkpoint_layout", 1) if run.record else 1
+        if layout > CHECKPOINT_VERSION:
+            raise DesignError(
+                f"--resume: {run.folder} was checkpointed in layout version {layout}, newer than "
+                f"this psisim's ({CHECKPOINT_VERSION}); resume it with the psisim that wrote it"
+            )
+        config = run.prepare(None, engine, command, resume=True)
+        plan_segments = _segmenting(config, run.record, segments, burn_in, resumed=True)
+        return RunPlan(run, config, run.record["engine"], resumed=True, segments=plan_segments)
+    kind = engine_kind(engine)
+    kind.check_memory(config)  # before anything is written or built
+    plan_segments = _segmenting(config, {}, segments, burn_in, resumed=False)
+    if store is not None:
+        store.holds(kind.store_key(config))  # a damaged one refused now
+    config = run.prepare(config, engine, command, False, definition, request)
+    return RunPlan(run, config, engine, segments=plan_segments)
+
+
+def carry_out(plan: RunPlan, store, progress=None, client=None, report=print, loop=None) -> dict:
+    """Run what ``plan`` says (nothing for a kept run) and return the run's record: the loop
+    (``loop``, or built and calibrated into ``store`` here) stepped here, or as segments on the
+    Dask ``client``."""
+    from psisim.engines.assembly import engine_kind
+
+    if plan.kept:
+        return plan.run.record
+    if loop is None:
+        loop = engine_kind(plan.engine).build(plan.config, store)
+    if plan.segments is None:
+        return plan.run.execute(loop, plan.config, progress=progress)
+    from psisim.studies.segments import execute_segmented
+
+    return execute_segmented(
+        plan.run, loop, plan.config, store.root, client, *plan.segments, report=report
+    )
+
+
 def simulate(config: SimulationConfig, folder, store, engine_name: str = "fast", progress=None):
     """Make sure ``folder`` holds the complete run of ``config``: a complete run of the same
     configuration is reused, an interrupted one resumed, a missing one started. Returns the run
     record. A folder holding a run of another configuration is refused."""
-    from psisim.engines.engine import engine_class
-
-    run = Run(folder)
-    record = run.record
-    if record is not None and record.get("config_hash") != config.config_hash:
-        raise DesignError(f"{run.folder}: holds a run of another configuration")
-    if record is not None and record["status"] == "complete":
-        return record
-    resume = record is not None
-    if not resume:
-        engine_class(engine_name).check_memory(config)
-    config = run.prepare(None if resume else config, engine_name, command_line(), resume=resume)
-    engine = engine_class(run.record["engine"])(config, store)
-    return run.execute(engine, progress=progress)
+    plan = plan_run(folder, config, engine_name, reuse=True)
+    return carry_out(plan, store, progress)

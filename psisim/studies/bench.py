@@ -15,21 +15,22 @@ import time
 
 import numpy as np
 
-from psisim.engines.engine import STAGES, StageTimer
+from psisim.engines.loop import STAGES, StageTimer
 from psisim.products.run import Accumulator
 
 
-def time_steps(engine, steps: int) -> tuple[float, dict]:
-    """Median step time and median time per stage over ``steps`` steps (after a warm-up)."""
-    accumulator = Accumulator(engine.camera.shape, engine.config.steps_per_second)
+def time_steps(loop, steps_per_second: int, steps: int) -> tuple[float, dict]:
+    """Median step time and median time per stage over ``steps`` steps (after a warm-up), the
+    images added to exposures of ``steps_per_second`` frames as a run adds them."""
+    accumulator = Accumulator(loop.camera.shape, steps_per_second)
     timer = StageTimer()
     totals = []
-    with engine.stepping():  # as a run steps
-        engine.step(timer)  # warm-up: caches, FFT plans
+    with loop.stepping():  # as a run steps
+        loop.step(timer)  # warm-up: caches, FFT plans
         timer.seconds.clear()
         for _ in range(steps):
             start = time.perf_counter()
-            frame = engine.step(timer)
+            frame = loop.step(timer)
             with timer("io"):
                 accumulator.add(frame)
             totals.append(time.perf_counter() - start)
@@ -37,7 +38,7 @@ def time_steps(engine, steps: int) -> tuple[float, dict]:
     return statistics.median(totals), stages
 
 
-def fft_passes(engine) -> list[tuple[tuple[int, ...], int]]:
+def fft_passes(loop) -> list[tuple[tuple[int, ...], int]]:
     """The 1-D FFT batches of one fast-engine step at its grids, as (array shape, axis): what a
     step cannot avoid once its grids and its pruning are chosen.
 
@@ -48,16 +49,16 @@ def fft_passes(engine) -> list[tuple[tuple[int, ...], int]]:
     then the N_out columns kept). Vortex: its coarse filter forward and back (N rows and all S
     columns, each way).
     """
-    wfs, camera = engine.wfs, engine.camera
+    wfs, camera = loop.pyramid.optics, loop.camera
     pupil, focal = wfs.to_focal.input_size, wfs.to_focal.size
     image, kept = camera.to_image.size, camera.to_image.output_size
-    vortex = camera.vortex._size
+    vortex = camera.vortex.size
     image_passes = [((pupil, image), 1), ((image, kept), 0)]
     return [
         ((pupil, focal), 1),
         ((focal, focal), 0),
         ((wfs.row_transforms, focal, focal), 2),
-        ((wfs.positions, wfs._columns.size, focal), 2),
+        ((wfs.positions, wfs.kept_columns, focal), 2),
         *image_passes,
         ((pupil, vortex), 1),
         ((vortex, vortex), 0),
@@ -67,15 +68,16 @@ def fft_passes(engine) -> list[tuple[tuple[int, ...], int]]:
     ]
 
 
-def fft_floor(engine, repeats: int = 20) -> float:
+def fft_floor(loop, repeats: int = 20) -> float:
     """Median time of the bare FFTs of one fast-engine step (`fft_passes`), same backend."""
-    backend, xp = engine.backend, engine.backend.xp
+    backend = loop.pyramid.optics.backend
+    xp = backend.xp
     rng = np.random.default_rng(0)
 
     def array(shape):
         return xp.asarray(rng.normal(size=shape) + 1j * rng.normal(size=shape), np.complex64)
 
-    inputs = [(array(shape), axis) for shape, axis in fft_passes(engine)]
+    inputs = [(array(shape), axis) for shape, axis in fft_passes(loop)]
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -30,7 +30,6 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from psidesign.budget.error_budget import NOISE_TERM
-from psisim.disturbances.atmosphere import remove_modes
 
 #: The terms, in the order the budget lists them, with the budget's term names.
 TERMS = {
@@ -61,44 +60,45 @@ class DMFit:
         return wavefront - self.fit(wavefront)
 
 
-def _variant_residual(engine, steps: int, burn_in: int, fit: DMFit, sense_in_band=False):
-    """Mean-square residual [m^2] of an engine's loop over its steps after ``burn_in``, and the
-    mean-square of the DM fit's residual of its turbulence over the same steps. With
-    ``sense_in_band``, the WFS sees the residual less the turbulence's out-of-band part."""
-    out_of_band = []  # each step's, computed once as the step shows the WFS its wavefront
+class TurbulenceWatch:
+    """A loop's ``pyramid_view`` (`psisim.engines.loop.LoopOptions`) for the breakdown: it keeps
+    each step's out-of-band part of the turbulence (what the DM cannot fit of it) and, with
+    ``in_band``, shows the pyramid the residual less it."""
 
-    def sensed(opd, turbulence):
-        out_of_band.append(fit.out_of_band(turbulence))
-        return opd - out_of_band[-1] if sense_in_band else opd
+    def __init__(self, fit: DMFit, in_band: bool):
+        self.fit, self.in_band = fit, in_band
+        self.out_of_band = None
 
-    engine.sensed = sensed
-    modes = engine._modes[:1] if engine.config.tip_tilt_removed else engine._modes
-    loop, fitting = [], []
-    with engine.stepping():
+    def __call__(self, residual: np.ndarray, turbulence: np.ndarray) -> np.ndarray:
+        self.out_of_band = self.fit.out_of_band(turbulence)
+        return residual - self.out_of_band if self.in_band else residual
+
+
+def _variant_residual(loop, watch: TurbulenceWatch, steps: int, burn_in: int, removed: int):
+    """Mean-square residual [m^2] of a loop over its steps after ``burn_in``, and the
+    mean-square of the DM fit's residual of its turbulence over the same steps (its first
+    ``removed`` modes taken out, as the turbulence has them)."""
+    residual, fitting = [], []
+    with loop.stepping():
         for index in range(steps):
-            frame = engine.step()
-            left = out_of_band.pop()
+            frame = loop.step()
             if index < burn_in:
                 continue
-            loop.append((frame["wfe_nm"] * 1e-9) ** 2)
-            left = remove_modes(left, modes, engine._weights)
-            fitting.append(float(np.sum(engine._weights * left**2)))
-    return float(np.mean(loop)), float(np.mean(fitting))
+            residual.append((frame["wfe_nm"] * 1e-9) ** 2)
+            fitting.append(loop.modes.mean_square(watch.out_of_band, removed))
+    return float(np.mean(residual)), float(np.mean(fitting))
 
 
-def breakdown(config, store, engine_class, steps: int, burn_in: int, progress=None) -> dict:
+def breakdown(config, store, engine, steps: int, burn_in: int, progress=None) -> dict:
     """The residual of ``steps`` steps of ``config`` split into fitting, servo-lag, aliasing,
     noise and other [nm], with the run's own residual (``simulated_nm``) and the terms'
-    quadrature sum (``total_nm``)."""
+    quadrature sum (``total_nm``); ``engine`` a `psisim.engines.assembly.EngineKind`."""
+    from psisim.engines.loop import LoopOptions
+
     frozen = dataclasses.replace(config, layers=tuple((c, 0.0, 0.0) for c, _, _ in config.layers))
-
-    def engine(of, photon_noise=True):
-        made = engine_class(of, store)
-        made.photon_noise = photon_noise
-        return made
-
+    removed = 1 if config.tip_tilt_removed else 3  # the turbulence's own modes left out
     fit, variants = None, {}
-    for name, of, photon_noise, in_band in (  # one engine at a time: PSI-Red's are large
+    for name, of, photon_noise, in_band in (  # one loop at a time: PSI-Red's are large
         ("full", config, True, False),
         ("noiseless", config, False, False),
         ("in_band", config, False, True),
@@ -106,10 +106,13 @@ def breakdown(config, store, engine_class, steps: int, burn_in: int, progress=No
     ):
         if progress is not None:
             progress(f"variant {name}: {steps} steps")
-        made = engine(of, photon_noise)
-        fit = fit or DMFit(made.influence, made._weights)
-        variants[name] = _variant_residual(made, steps, burn_in, fit, in_band)
-        del made
+        watch = TurbulenceWatch(fit, in_band)
+        options = LoopOptions(photon_noise=photon_noise, pyramid_view=watch)
+        loop = engine.build(of, store, options=options)
+        if fit is None:  # the first loop's DM, the same in every variant
+            watch.fit = fit = DMFit(loop.deformable_mirror.influence, loop.modes.weights)
+        variants[name] = _variant_residual(loop, watch, steps, burn_in, removed)
+        del loop
 
     def difference(high, low):
         return math.sqrt(max(high - low, 0.0)) * 1e9

@@ -3,7 +3,7 @@
 `segment_bounds` cuts the run's steps into N segments on whole seconds (the per-second image
 planes). Segment k records steps ``(start, end]``. It starts at ``start`` minus the burn-in from
 the atmosphere and the non-atmospheric errors as the sequential run holds them there
-(`psisim.engines.engine.Engine.skip_to`: frozen flow, the layers moved without the optics) and a
+(`psisim.engines.loop.Loop.skip_to`: frozen flow, the layers moved without the optics) and a
 flat DM, closes the loop over the burn-in, discards those frames and records its own. The first
 segment starts at 0 as the sequential run does and is the same as its first part. Photon noise: the
 first segment draws the sequential run's; segment k > 0 its own stream, seeded by (seed, k).
@@ -57,22 +57,22 @@ def run_segment(
     """Run segment ``index`` of ``bounds`` (start, end] and keep it; a kept segment is reused.
     Runs on a Dask worker; returns the path of the kept segment."""
     from psisim.control.calibration import CalibrationStore
-    from psisim.engines.engine import engine_class
+    from psisim.engines.assembly import engine_kind
 
     path = segment_path(folder, index)
     if path.exists():
         return str(path)
     start, end = bounds
     wall_start = time.perf_counter()
-    engine = engine_class(engine_name)(config, CalibrationStore(store_root))
+    loop = engine_kind(engine_name).build(config, CalibrationStore(store_root))
     if index > 0:
-        engine.noise_rng = np.random.default_rng([config.seed, index])
-    engine.skip_to(max(0, start - burn_in_steps))
-    accumulator = Accumulator(engine.camera.shape, config.steps_per_second)
-    with engine.stepping():
-        while engine.step_index < end:
-            frame = engine.step()
-            if engine.step_index > start:
+        loop.reseed_noise("pyramid", np.random.default_rng([config.seed, index]))
+    loop.skip_to(max(0, start - burn_in_steps))
+    accumulator = Accumulator(loop.camera.shape, config.steps_per_second)
+    with loop.stepping():
+        while loop.step_index < end:
+            frame = loop.step()
+            if loop.step_index > start:
                 accumulator.add(frame)
     accumulator.close_plane()
     kept = {"bounds": (start, end), "accumulator": accumulator}
@@ -97,14 +97,14 @@ def assembled(parts: list[dict], shape, steps_per_plane: int) -> Accumulator:
 
 
 def execute_segmented(
-    run: Run, engine, store_root, client, count: int, burn_in: float, report=print
+    run: Run, loop, config, store_root, client, count: int, burn_in: float, report=print
 ) -> dict:
     """Run (or finish) ``run`` as ``count`` segments on ``client`` and write its products.
 
-    ``engine`` is the run's engine, built (and so calibrated, into the store at ``store_root``)
-    in this process before any segment starts: the segments find the calibration there, and the
-    products are written with its camera and pyramid."""
-    config, record = engine.config, run.record
+    ``loop`` is the run's loop of ``config``, built (and so calibrated, into the store at
+    ``store_root``) in this process before any segment starts: the segments find the
+    calibration there, and the products are written with its camera and pyramid."""
+    record = run.record
     bounds = segment_bounds(config, count)
     burn_in_steps = round(burn_in * config.frame_rate)
     record["segments"] = {"count": count, "burn_in_s": burn_in, "bounds": bounds}
@@ -147,8 +147,8 @@ def execute_segmented(
     parts = []
     for index in range(count):
         parts.append(read_checkpoint(segment_path(folder, index)))
-    accumulator = assembled(parts, engine.camera.shape, config.steps_per_second)
+    accumulator = assembled(parts, loop.camera.shape, config.steps_per_second)
     record["segments"]["wall_time_s"] = [part["wall_time_s"] for part in parts]
-    record = run.finish(engine, accumulator, record)
+    record = run.finish(loop, config, accumulator, record)
     shutil.rmtree(Path(folder) / SEGMENTS_FOLDER)  # the products now hold all of it
     return record

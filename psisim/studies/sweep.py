@@ -157,9 +157,9 @@ def load_sweep(path) -> Sweep:
 def calibrate_task(config, store_root: str) -> str:
     """Make sure the calibration of ``config`` is in the store; returns its key."""
     from psisim.control.calibration import CalibrationStore
-    from psisim.engines.fast import FastEngine
+    from psisim.engines import fast
 
-    FastEngine(config, CalibrationStore(store_root))  # refuses a point beyond the memory first
+    fast.build(config, CalibrationStore(store_root))  # refuses a point beyond the memory first
     return config.calibration_key
 
 
