@@ -1,0 +1,5 @@
+import sys
+
+from psisim.cli import main
+
+sys.exit(main())
