@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import statistics
 import time
@@ -22,16 +23,17 @@ import numpy as np
 from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
+from psisim.engines.assembly import calibrator_of
 
 
-def seconds_per_column(engine, batches) -> float:
-    """Median seconds per actuator over the batches (after one warm-up batch)."""
-    engine.interaction_columns(batches[0])
+def seconds_per_column(columns, batches) -> float:
+    """Median seconds per actuator of ``columns(batch)`` over the batches (after one warm-up)."""
+    columns(batches[0])
     rates = []
     for batch in batches[1:]:
         start = time.perf_counter()
-        engine.interaction_columns(batch)
+        columns(batch)
         rates.append((time.perf_counter() - start) / len(batch))
     return statistics.median(rates)
 
@@ -44,28 +46,27 @@ def main() -> None:
     args = parser.parse_args()
     system = load_system(args.system)
     config = simulation_config(system, scenario_for(system, None))
-    jacobian = FastEngine(
-        dataclasses.replace(config, interaction="jacobian"), None, calibrated=False
-    )
-    actuators = jacobian.actuator_count
-    symmetric = jacobian.calibration_batches()
-    orbits = len(jacobian._symmetry.orbits) if jacobian._symmetry else actuators
+    jacobian = calibrator_of(fast.parts(dataclasses.replace(config, interaction="jacobian")))
+    actuators = jacobian.mirror.actuator_count
+    symmetric = jacobian.batches()
+    orbits = len(jacobian.symmetry.orbits) if jacobian.symmetry else actuators
     result = {"system": config.system, "actuators": actuators, "orbits": orbits}
-    result["jacobian_symmetric_s"] = seconds_per_column(jacobian, symmetric[: args.columns + 1])
-    jacobian._symmetry = None
-    plain = [np.arange(4 * i, 4 * i + 4) for i in range(args.columns + 1)]
-    result["jacobian_s"] = seconds_per_column(jacobian, plain)
-    push_pull = FastEngine(
-        dataclasses.replace(config, interaction="push-pull"), None, calibrated=False
+    result["jacobian_symmetric_s"] = seconds_per_column(
+        jacobian.columns, symmetric[: args.columns + 1]
     )
-    result["fast_push_pull_s"] = seconds_per_column(push_pull, plain)
+    plain = [np.arange(4 * i, 4 * i + 4) for i in range(args.columns + 1)]
+    result["jacobian_s"] = seconds_per_column(
+        functools.partial(jacobian.columns, mirrored=False), plain
+    )
+    push_pull = calibrator_of(fast.parts(dataclasses.replace(config, interaction="push-pull")))
+    result["fast_push_pull_s"] = seconds_per_column(push_pull.columns, plain)
     del jacobian, push_pull
     if args.reference:
-        from psisim.engines.reference import ReferenceEngine
+        from psisim.engines import reference
 
-        reference = ReferenceEngine(config, None, calibrated=False)
+        stock = calibrator_of(reference.parts(config))
         single = [np.array([i]) for i in range(min(args.columns, 3) + 1)]
-        result["reference_push_pull_s"] = seconds_per_column(reference, single)
+        result["reference_push_pull_s"] = seconds_per_column(stock.columns, single)
         result["speedup_over_reference"] = (
             result["reference_push_pull_s"] / result["jacobian_symmetric_s"]
         )

@@ -14,7 +14,8 @@ from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, default_store_path
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
+from psisim.engines.assembly import assemble, calibration_frames
 
 
 def main() -> None:
@@ -24,14 +25,17 @@ def main() -> None:
     store = CalibrationStore(args.calibration_dir or default_store_path())
     for faces in (4, 3):
         system = load_system("keck2", [f"wfs.pyramid_faces={faces}"])
-        engine = FastEngine(simulation_config(system, scenario_for(system, None), 0.01), store)
+        config = simulation_config(system, scenario_for(system, None), 0.01)
+        parts = fast.parts(config)
+        loop = assemble(config, parts, store)
+        frames, reconstructor = calibration_frames(parts), loop.controllers[0].reconstructor
         rng = np.random.default_rng(0)
         for stroke in (5e-9, 50e-9):
             fits = []
             for _ in range(5):
-                strokes = rng.normal(size=engine.actuator_count) * stroke
-                slopes = engine.estimator.slopes(engine.calibration_frames(strokes[None])[0])
-                commands = engine.reconstructor @ slopes.astype(engine.reconstructor_dtype)
+                strokes = rng.normal(size=parts.mirror.actuator_count) * stroke
+                slopes = parts.estimator.slopes(frames(strokes[None])[0])
+                commands = reconstructor @ slopes.astype(parts.reconstructor_dtype)
                 gain = np.dot(commands, strokes) / np.dot(strokes, strokes)
                 error = np.linalg.norm(commands - gain * strokes) / np.linalg.norm(gain * strokes)
                 fits.append((gain, error))

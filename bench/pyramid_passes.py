@@ -9,7 +9,7 @@ Times, on the system's full configuration and one random pupil field: the whole 
 row pass's 1-D transforms of every row for each distinct row factor, the column pass's of every kept
 column for each modulation position), on all cores. ``--sweep`` also times the passes over a
 range of block sizes (lines per compiled task); ``--reference`` the same frame by stock HCIPy's
-shifted-mask pyramid (`PyramidOptics`, ``fast_modulation_method``; about 2 s at PSI-Red's 312 px,
+shifted-mask pyramid (`PyramidOptics`, ``method="shifted"``; about 2 s at PSI-Red's 312 px,
 so 3 repeats). Prints JSON, milliseconds, medians.
 """
 
@@ -54,7 +54,7 @@ def main() -> None:
     config = simulation_config(system, scenario_for(system, None))
     grid = pupils.make_pupil_grid(config)
     backend = make_backend("cpu")
-    wfs = FastPyramid(config, grid, backend)
+    wfs = FastPyramid.of(config, grid, backend)
     rng = np.random.default_rng(1)
     phase = rng.normal(scale=0.3, size=(1, *grid.shape))
     field = np.exp(1j * phase).astype(np.complex64)
@@ -88,7 +88,7 @@ def main() -> None:
         ),
     }
     if args.reference:
-        stock = PyramidOptics(config, grid, fast_modulation_method=True)
+        stock = PyramidOptics.of(config, grid, method="shifted")
         wavefront = hcipy.Wavefront(
             hcipy.Field(field[0].ravel().astype(complex), grid), config.wfs_wavelength
         )

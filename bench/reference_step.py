@@ -16,7 +16,7 @@ from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, default_store_path
-from psisim.engines.reference import ReferenceEngine
+from psisim.engines import reference
 from psisim.studies.bench import time_steps
 
 
@@ -28,12 +28,12 @@ def main() -> None:
     system = load_system(args.system)
     config = simulation_config(system, scenario_for(system, None))
     start = time.perf_counter()
-    engine = ReferenceEngine(config, CalibrationStore(default_store_path()))
+    loop = reference.build(config, CalibrationStore(default_store_path()))
     built = time.perf_counter() - start
-    step, _ = time_steps(engine, args.steps)
+    step, _ = time_steps(loop, config.steps_per_second, args.steps)
     print(
         f"{args.system}: build and calibration {built:.1f} s "
-        f"(calibration {'reused' if engine.calibration_reused else 'computed'}); "
+        f"(calibration {'reused' if loop.calibration.reused else 'computed'}); "
         f"median step {step:.3f} s over {args.steps} steps"
     )
 

@@ -27,7 +27,8 @@ from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
+from psisim.engines.loop import Loop
 from psisim.studies.bench import time_steps
 
 WITH_PATH = [
@@ -38,11 +39,11 @@ WITH_PATH = [
 ]
 
 
-def _engine(system_name: str, overrides, store) -> FastEngine:
+def _loop(system_name: str, overrides, store) -> tuple[Loop, int]:
     system_overrides, scenario_overrides = split_overrides(overrides)
     system = load_system(system_name, system_overrides)
     config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
-    return FastEngine(config, store, calibrated=False)
+    return fast.build(config, store, calibrated=False), config.steps_per_second
 
 
 def _microseconds(call, number: int = 2000) -> float:
@@ -56,34 +57,37 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
     store = CalibrationStore(tempfile.mkdtemp())
-    plain, path = _engine(args.system, [], store), _engine(args.system, WITH_PATH, store)
+    (plain, per_second), (path, _) = (
+        _loop(args.system, [], store),
+        _loop(args.system, WITH_PATH, store),
+    )
     loop = path.controllers[-1]
-    opd = np.zeros(path.pupil_grid.size)
-    measurements = np.zeros(path.estimator.measurements + 2)
+    opd = np.zeros(path.modes.weights.size)
+    measurements = {loop.sensor: np.zeros(2)}
 
     def controller():
         loop.measure(measurements)
         loop.advance()
 
     pieces = {
-        "vibrations_us": _microseconds(lambda: path.vibration_wavefront(0.0123)),
+        "vibrations_us": _microseconds(lambda: path.image_motion.wavefront(0.0123)),
         "mirror_wavefront_us": _microseconds(loop.wavefront),
         "controller_us": _microseconds(controller),
         "tip_tilt_projection_us (telemetry, every run)": _microseconds(
-            lambda: path._tip_tilt_mas(opd)
+            lambda: path.modes.tip_tilt_mas(opd)
         ),
     }
     steps = {"without": [], "with": []}
     for _ in range(args.rounds):
-        steps["without"].append(time_steps(plain, args.steps)[0] * 1e3)
-        steps["with"].append(time_steps(path, args.steps)[0] * 1e3)
+        steps["without"].append(time_steps(plain, per_second, args.steps)[0] * 1e3)
+        steps["with"].append(time_steps(path, per_second, args.steps)[0] * 1e3)
     medians = {name: statistics.median(values) for name, values in steps.items()}
     print(
         json.dumps(
             {
                 "system": args.system,
-                "pupil_samples": int(path.pupil_grid.size),
-                "vibration_components": int(path.vibrations.frequencies.size),
+                "pupil_samples": int(opd.size),
+                "vibration_components": int(path.image_motion.vibrations.frequencies.size),
                 **pieces,
                 "step_ms": steps,
                 "median_step_ms": medians,

@@ -35,7 +35,7 @@ def main() -> None:
     estimators = {}
     for noise in ("photon", "detector"):
         config = simulation_config(system, scenario_for(system, None, [f'noise="{noise}"']), 0.01)
-        estimators[noise] = PyramidEstimator(config)
+        estimators[noise] = PyramidEstimator.of(config)
         estimators[noise].reference_slopes = 0.0
     size = 2 * config.pupil_separation_px
     image = np.full(size * size, 1 / (np.pi * config.pupil_px**2))
