@@ -25,7 +25,6 @@ from psidesign.definitions.scenario import Scenario, scenario_for, scenario_from
 from psidesign.definitions.system import System, load_system, system_from_mapping
 from psidesign.errors import DesignError
 from psidesign.thermal.background import wfs_background_photons
-from psidesign.thermal.photometry import PHOTOMETRIC_BANDS, photons_per_frame
 
 #: Version of the engines' physics; part of every calibration key.
 ENGINE_VERSION = 1
@@ -286,29 +285,9 @@ def simulation_config(
             f"than pupil_px = {wfs.pupil_px}: the pupil images would overlap"
         )
     diameter = float(telescope.diameter.to_value(u.m))
-    area = math.pi / 4 * diameter**2
-    photons = photons_per_frame(
-        scenario.guide_star.magnitude,
-        PHOTOMETRIC_BANDS[wfs.band],
-        area * u.m**2,
-        wfs.throughput,
-        1 / loop.frame_rate,
-    )
+    photons = system.wfs_photons_per_frame(scenario.guide_star.magnitude)
     atmosphere, aberrations = scenario.atmosphere, scenario.aberrations
-    layers = tuple(
-        (
-            layer.fraction,
-            float(
-                layer.wind_speed.to_value(u.m / u.s)
-                * math.cos(layer.wind_direction.to_value(u.rad))
-            ),
-            float(
-                layer.wind_speed.to_value(u.m / u.s)
-                * math.sin(layer.wind_direction.to_value(u.rad))
-            ),
-        )
-        for layer in atmosphere.layers
-    )
+    layers = atmosphere.wind_velocities
     simulation = system.simulation
     scenario.check_vibrations(loop.frame_rate, f"{system.source} [loop]")
     spectrum = scenario.vibration_spectrum
