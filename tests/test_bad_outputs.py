@@ -142,17 +142,17 @@ def test_a_dry_run_needs_no_folder_and_says_first_what_it_does(tmp_path, monkeyp
 
 
 def test_ctrl_c_of_a_dry_run_gives_no_resume_hint(tmp_path, monkeypatch, capsys):
-    import psisim.cli as cli
+    from psisim.cli import runs
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(cli, "_dry_run", interrupted)
+    monkeypatch.setattr(runs, "dry_run", interrupted)
     arguments = ["run", *SMALL_KECK, "--dry-run", "--calibration-dir", "store"]
     assert psisim_main(arguments) == 130
     assert capsys.readouterr().err.strip() == "psisim: interrupted"
-    monkeypatch.setattr(cli, "_engine", interrupted)  # a run stopped while it calibrates
+    monkeypatch.setattr(runs, "built_loop", interrupted)  # a run stopped while it calibrates
     assert psisim_main(["run", *SMALL_KECK, "--out", "run", "--calibration-dir", "store"]) == 130
     assert capsys.readouterr().err.strip().endswith("continue with --resume --out run")
 

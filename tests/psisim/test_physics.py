@@ -10,8 +10,8 @@ from scipy.special import j0
 
 from psidesign.budget import turbulence
 from psisim.config import SimulationConfig
-from psisim.disturbances.atmosphere import Atmosphere
-from psisim.optics import pupils
+from psisim.disturbances.atmosphere import Atmosphere, Turbulence
+from psisim.optics.pupil_modes import PupilModes
 from psisim.optics.science_camera import ScienceCamera
 from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidOptics
 
@@ -28,11 +28,10 @@ def _screens(tip_tilt_removed: bool, samples: int = 40):
     grid = hcipy.make_pupil_grid(64, 6.4)
     weights = np.asarray(hcipy.make_circular_aperture(6.4)(grid), dtype=float)
     weights /= weights.sum()
-    config = SimpleNamespace(
-        r0=R0, outer_scale=L0, layers=((1.0, 10.0, 0.0),), tip_tilt_removed=tip_tilt_removed
-    )
-    modes = pupils.tip_tilt_basis(grid, weights)
-    atmosphere = Atmosphere(config, grid, modes, weights, np.random.SeedSequence(7).spawn(1))
+    layers = Turbulence(R0, L0, ((1.0, 10.0, 0.0),), tip_tilt_removed)
+    pupil = PupilModes(grid, weights)
+    modes = pupil.basis
+    atmosphere = Atmosphere(layers, grid, np.random.SeedSequence(7).spawn(1), pupil)
     screens = []
     for index in range(samples):
         atmosphere.evolve_until(1.0 * index)  # 10 m of wind between samples: independent
@@ -82,12 +81,12 @@ def test_a_perfect_charge_2_vortex_nulls_an_unobstructed_pupil():
     grid, aperture, camera = _camera()
     flat = hcipy.Wavefront(aperture, 2.2e-6)
     flat.total_power = 1
-    assert np.max(camera.psf(flat)) == pytest.approx(1.0)
-    assert np.max(camera.coronagraphic(flat)) < 1e-6
+    assert np.max(camera.psf_of_wavefront(flat)) == pytest.approx(1.0)
+    assert np.max(camera.coronagraphic_of_wavefront(flat)) < 1e-6
     # An off-axis source (3 lambda/D) passes: the null is the vortex's, not a blocked beam.
     tilted = hcipy.Wavefront(aperture * np.exp(2j * np.pi * 3 * grid.x), 2.2e-6)
     tilted.total_power = 1
-    assert np.max(camera.coronagraphic(tilted)) > 0.3
+    assert np.max(camera.coronagraphic_of_wavefront(tilted)) > 0.3
 
 
 def _flat_wavefront(aperture):
@@ -113,7 +112,7 @@ def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
     )
     grid = hcipy.make_pupil_grid(32 * oversampling, 1.0)
     aperture = hcipy.make_circular_aperture(1.0)(grid)
-    wfs, estimator = PyramidOptics(config, grid), PyramidEstimator(config)
+    wfs, estimator = PyramidOptics.of(config, grid), PyramidEstimator.of(config)
 
     def slopes(amplitude):
         mode = amplitude * np.sin(2 * np.pi * 3 * grid.x) * np.cos(2 * np.pi * 2 * grid.y)
@@ -145,12 +144,10 @@ def test_open_loop_tilt_of_the_turbulence_is_the_von_karman_tilt():
     plane = np.stack(
         [np.ones(inside.sum()), 2 * grid.x[inside] / radius, 2 * grid.y[inside] / radius], 1
     )
-    config = SimpleNamespace(
-        r0=r0, outer_scale=outer_scale, layers=[(1.0, 8.8, 0.0)], tip_tilt_removed=False
-    )
+    layers = Turbulence(r0, outer_scale, ((1.0, 8.8, 0.0),), tip_tilt_removed=False)
     tilts = []
     for seed in range(150):
-        atmosphere = Atmosphere(config, grid, None, inside, [np.random.SeedSequence(seed)])
+        atmosphere = Atmosphere(layers, grid, [np.random.SeedSequence(seed)])
         for position in range(4):
             atmosphere.evolve_until(position * diameter / 8.8)
             fit = np.linalg.lstsq(plane, atmosphere.phase(500e-9)[inside])[0]

@@ -11,7 +11,7 @@ from psidesign.definitions.system import load_system, system_names
 from psidesign.errors import DesignError
 from psidesign.first_order.design import design_first_order, relay_rows
 
-BUILTIN = Path(__file__).resolve().parents[1] / "budgets"
+BUILTIN = Path(__file__).resolve().parents[3] / "budgets"
 
 
 def test_builtin_definitions():

@@ -18,8 +18,8 @@ from psidesign.errors import DesignError
 from psisim.config import config_from_dict, simulation_config
 from psisim.control.calibration import CalibrationStore
 from psisim.disturbances.vibrations import Vibrations
-from psisim.engines.engine import RAD_TO_MAS
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
+from psisim.optics.pupil_modes import RAD_TO_MAS
 
 MAS = 1 / RAD_TO_MAS
 SMALL = [
@@ -57,7 +57,7 @@ def _lines(*lines, spectrum=(), frame_rate=1000.0):
 
 
 def test_a_pure_line_moves_the_image_along_its_direction_with_its_rms():
-    motion = Vibrations(_lines((29.0, 4 * MAS, math.radians(30), 0.0)), np.random.default_rng(1))
+    motion = Vibrations.of(_lines((29.0, 4 * MAS, math.radians(30), 0.0)), np.random.default_rng(1))
     angles = motion.tip_tilt(np.arange(0, 10, 1e-3)) / MAS  # 290 whole periods
     along = np.hypot(angles[:, 0], angles[:, 1])
     assert np.sqrt(np.mean(along**2)) == pytest.approx(4, rel=1e-3)
@@ -79,7 +79,7 @@ def test_the_damped_line_spectrum_is_the_oscillator_s():
 
 def test_a_damped_line_is_synthesised_with_its_rms_and_its_spectrum():
     f0, damping = 29.0, 0.02
-    motion = Vibrations(_lines((f0, 4 * MAS, 0.0, damping)), np.random.default_rng(2))
+    motion = Vibrations.of(_lines((f0, 4 * MAS, 0.0, damping)), np.random.default_rng(2))
     assert np.sum(motion.amplitudes[:, 0] ** 2) / 2 == pytest.approx((4 * MAS) ** 2, rel=1e-9)
     # The components follow the spectrum: the fraction of them within the half-power band is
     # the spectrum's power there (1/2 for a Lorentzian line), to the 256 components' statistics.
@@ -105,7 +105,7 @@ def test_a_measured_spectrum_file_is_read_and_synthesised(tmp_path):
     assert tip_rms == pytest.approx(np.sqrt(3 * np.sqrt(2 * np.pi)), rel=1e-3)
     system = load_system("keck2")
     config = simulation_config(system, loaded)
-    motion = Vibrations(config, np.random.default_rng(3))
+    motion = Vibrations.of(config, np.random.default_rng(3))
     variance = np.sum(motion.amplitudes**2, axis=0) / 2 / MAS**2
     assert np.sqrt(variance) == pytest.approx([tip_rms, tilt_rms], rel=1e-6)
     assert config_from_dict(config.to_dict()).config_hash == config.config_hash
@@ -150,10 +150,10 @@ def test_impossible_vibrations_and_tip_tilt_sensors_are_refused(overrides, messa
 
 def _run(overrides, store, steps=None):
     config = _config([*SMALL, *overrides])
-    engine = FastEngine(config, store)
-    with engine.stepping():
-        telemetry = [engine.step() for _ in range(steps or config.steps)]
-    return engine, telemetry
+    loop = fast.build(config, store)
+    with loop.stepping():
+        telemetry = [loop.step() for _ in range(steps or config.steps)]
+    return loop, telemetry
 
 
 def _amplitude(telemetry, frequency, start=200):
@@ -190,14 +190,14 @@ def test_a_vibration_line_through_the_closed_tip_tilt_loop_is_attenuated_by_its_
 def test_the_dm_leaves_tip_tilt_to_the_tip_tilt_mirror(tmp_path):
     overrides = ["scenario.atmosphere.tip_tilt_removed=false", _line("29 Hz")]
     store = CalibrationStore(tmp_path)
-    engine, _ = _run([*overrides, "tip_tilt.gain=0.5"], store, steps=100)
-    dm = engine.controllers[0].wavefront()
-    tip_tilt = engine._modes[1:] @ (engine._weights * dm)
+    loop, _ = _run([*overrides, "tip_tilt.gain=0.5"], store, steps=100)
+    dm, weights = loop.controllers[0].wavefront(), loop.modes.weights
+    tip_tilt = loop.modes.tip_tilt @ (weights * dm)
     # float32 round-off: 0.004 and 0.008 nm measured of a 100 nm surface
-    assert np.all(np.abs(tip_tilt) < 1e-3 * np.sqrt(np.sum(engine._weights * dm**2)))
+    assert np.all(np.abs(tip_tilt) < 1e-3 * np.sqrt(np.sum(weights * dm**2)))
     alone, _ = _run(overrides, store, steps=100)  # without the tip/tilt loop the DM takes some
     dm = alone.controllers[0].wavefront()
-    assert np.max(np.abs(alone._modes[1:] @ (alone._weights * dm))) > 1e-9  # > 1 nm
+    assert np.max(np.abs(alone.modes.tip_tilt @ (alone.modes.weights * dm))) > 1e-9  # > 1 nm
 
 
 def test_the_simulated_tip_tilt_noise_is_the_budget_s(tmp_path):
@@ -213,9 +213,9 @@ def test_the_simulated_tip_tilt_noise_is_the_budget_s(tmp_path):
         "tip_tilt.gain=0.5",
     ]
     config = _config(overrides)
-    engine = FastEngine(config, CalibrationStore(tmp_path))
-    with engine.stepping():
-        telemetry = [engine.step() for _ in range(config.steps)][200:]
+    loop = fast.build(config, CalibrationStore(tmp_path))
+    with loop.stepping():
+        telemetry = [loop.step() for _ in range(config.steps)][200:]
     jitter = np.sqrt(np.mean([t["tip_mas"] ** 2 + t["tilt_mas"] ** 2 for t in telemetry]))
     simulated_nm = jitter * MAS * config.diameter / 4 * 1e9
     term = next(

@@ -13,18 +13,21 @@ from psidesign.first_order.wfs import pupil_layout
 from psisim.compute.backend import make_backend
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, tikhonov_inverse
-from psisim.disturbances.atmosphere import Atmosphere, CachedSplineAtmosphere
-from psisim.engines.fast import FastEngine
-from psisim.engines.reference import ReferenceEngine
+from psisim.disturbances.atmosphere import Atmosphere, CachedSplineAtmosphere, Turbulence
+from psisim.engines import fast, reference
+from psisim.engines.assembly import assemble
+from psisim.engines.loop import LoopOptions
 from psisim.optics import pupils
 from psisim.optics.fast_science_camera import FastVortex
 from psisim.optics.fraunhofer import FraunhoferFFT
+from psisim.optics.pupil_modes import PupilModes
+from psisim.optics.science_camera import ScienceCamera
 from psisim.wavefront_sensing.fast_pyramid import FastPyramid, separable_factors
 from psisim.wavefront_sensing.pyramid import (
     PyramidEstimator,
+    PyramidGeometry,
     PyramidOptics,
-    pupil_offsets_px,
-    pupil_origins,
+    bin_to_detector,
     pyramid_surface,
 )
 
@@ -87,17 +90,17 @@ def test_separable_pyramid_equals_hcipys_shifted_mask_pyramid(oversampling):
     overrides = [f"simulation.optics_oversampling={oversampling}"]
     config, grid, wavefront = _pyramid_inputs(_config(overrides))
     assert grid.shape[0] == oversampling * config.pupil_px
-    shifted = PyramidOptics(config, grid, fast_modulation_method=True).image(wavefront)
+    shifted = PyramidOptics.of(config, grid, method="shifted").image(wavefront)
     field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)
-    whole = FastPyramid(config, grid, BACKEND, detector_region="all")
-    assert len(whole._row_factors) == 13  # 24 positions on a circle: 13 distinct x shifts
+    whole = FastPyramid.of(config, grid, BACKEND, detector_region="all")
+    assert whole.row_transforms == 13  # 24 positions on a circle: 13 distinct x shifts
     image = whole.image_of_fields(field)[0]
     assert np.max(np.abs(image - shifted)) < 1e-5 * np.max(shifted)
     assert image.sum() == pytest.approx(0.99, abs=0.01)  # photons that reach the detector
-    pupils_only = FastPyramid(config, grid, BACKEND).image_of_fields(field)[0]
+    pupils_only = FastPyramid.of(config, grid, BACKEND).image_of_fields(field)[0]
     n, size = 2 * config.pupil_separation_px, config.pupil_px
     inside = np.zeros((n, n), bool)
-    for y0, x0 in pupil_origins(config):
+    for y0, x0 in PyramidGeometry.of(config).origins():
         inside[y0 : y0 + size, x0 : x0 + size] = True
     inside = inside.ravel()
     assert np.max(np.abs(pupils_only[inside] - shifted[inside])) < 1e-5 * np.max(shifted)
@@ -117,15 +120,15 @@ def test_pyramid_on_other_backends_equals_the_compiled_kernels():
     # The array-module path (what CuPy runs) against the numba kernels, on the CPU.
     config, grid, wavefront = _pyramid_inputs(_config(["simulation.optics_oversampling=2"]))
     field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)
-    fast = FastPyramid(config, grid, BACKEND)
-    generic = FastPyramid(config, grid, dataclasses.replace(BACKEND, kernels=False))
-    expected = fast.image_of_fields(field)
+    compiled = FastPyramid.of(config, grid, BACKEND)
+    generic = FastPyramid.of(config, grid, dataclasses.replace(BACKEND, kernels=False))
+    expected = compiled.image_of_fields(field)
     assert np.max(np.abs(generic.image_of_fields(field) - expected)) < 1e-6 * expected.max()
     phase = np.random.default_rng(5).normal(size=field.shape).astype(np.float32)
     change = 1j * 1e-2 * phase * field
-    for engine in (fast, generic):
-        engine.set_linearisation_point(field[0])
-    expected = fast.linear_image_of_fields(change)
+    for pyramid in (compiled, generic):
+        pyramid.set_linearisation_point(field[0])
+    expected = compiled.linear_image_of_fields(change)
     result = generic.linear_image_of_fields(change)
     assert np.max(np.abs(result - expected)) < 1e-5 * np.max(np.abs(expected))
 
@@ -136,8 +139,8 @@ def test_tilted_input_pyramid_differs_by_the_finite_focal_field(keck_pyramids):
     # 4-5% RMS of the pupil intensity (not the 1-2% of the design notes), the total power equal
     # to 1e-3.
     config, grid, wavefront = keck_pyramids
-    shifted = PyramidOptics(config, grid, fast_modulation_method=True).image(wavefront)
-    tilted = PyramidOptics(config, grid).image(wavefront)
+    shifted = PyramidOptics.of(config, grid, method="shifted").image(wavefront)
+    tilted = PyramidOptics.of(config, grid).image(wavefront)
     pupil = shifted > 0.1 * shifted.max()
     rms = np.sqrt(np.mean((tilted - shifted)[pupil] ** 2)) / np.mean(shifted[pupil])
     assert 0.005 < rms < 0.08
@@ -158,17 +161,13 @@ def test_fast_vortex_equals_hcipys():
 def test_cached_spline_atmosphere_equals_hcipys():
     config = _config()
     grid = pupils.make_pupil_grid(config)
-    weights = np.full(grid.size, 1 / grid.size)
-    modes = pupils.tip_tilt_basis(grid, weights)
-    seeds = np.random.SeedSequence(5).spawn(1)
-    reference = Atmosphere(config, grid, modes, weights, seeds)
-    cached = CachedSplineAtmosphere(
-        config, grid, modes, weights, np.random.SeedSequence(5).spawn(1)
-    )
+    modes, turbulence = PupilModes(grid, np.ones(grid.size)), Turbulence.of(config)
+    stock = Atmosphere(turbulence, grid, np.random.SeedSequence(5).spawn(1), modes)
+    cached = CachedSplineAtmosphere(turbulence, grid, np.random.SeedSequence(5).spawn(1), modes)
     for step in range(1, 80):  # across several whole-pixel moves
-        reference.evolve_until(step * 1e-3)
+        stock.evolve_until(step * 1e-3)
         cached.evolve_until(step * 1e-3)
-        expected = reference.phase(1.0)
+        expected = stock.phase(1.0)
         assert np.max(np.abs(cached.phase(1.0) - expected)) < 1e-10 * np.max(np.abs(expected))
 
 
@@ -189,14 +188,12 @@ def test_strehl_of_the_two_engines_agrees_on_a_short_keck_run(store):
     # Same seed, no photon noise; the reference with HCIPy's shifted-mask modulation, which is
     # what the fast engine computes (the default tilted-input reference differs by the focal-field
     # effect of the test above).
-    config = _config(SMALL)
-    engines = [
-        ReferenceEngine(config, store, fast_modulation_method=True),
-        FastEngine(config, store),
+    config, noiseless = _config(SMALL), LoopOptions(photon_noise=False)
+    loops = [
+        reference.build(config, store, options=noiseless, fast_modulation_method=True),
+        fast.build(config, store, options=noiseless),
     ]
-    for engine in engines:
-        engine.photon_noise = False
-    strehl = np.array([[engine.step()["strehl"] for engine in engines] for _ in range(40)])
+    strehl = np.array([[loop.step()["strehl"] for loop in loops] for _ in range(40)])
     # The loop closed: 0.17 -> 0.83 measured. The first Strehl is the seed's turbulence (the same
     # on every processor); 40 noiseless steps of a stable loop are too few to be chaotic.
     assert strehl[-1, 0] > strehl[0, 0] + 0.5
@@ -205,14 +202,14 @@ def test_strehl_of_the_two_engines_agrees_on_a_short_keck_run(store):
 
 def test_fast_engine_runs_and_resumes_like_the_reference(store, tmp_path):
     config = _config(SMALL)
-    a = FastEngine(config, store)
+    a = fast.build(config, store)
     frames = [a.step() for _ in range(10)]
-    b = FastEngine(config, store)
-    assert b.calibration_reused
+    b = fast.build(config, store)
+    assert b.calibration.reused
     for _ in range(5):
         b.step()
     state = b.state()
-    c = FastEngine(config, store)
+    c = fast.build(config, store)
     c.restore(state)
     resumed = [c.step() for _ in range(5)]
     for x, y in zip(frames[5:], resumed, strict=True):
@@ -263,31 +260,29 @@ THREE_SIDED = [*SMALL[:2], "wfs.modulation_steps=12", "wfs.pyramid_faces=3"]
 def test_the_pyramid_surface_of_four_faces_is_hcipys():
     config = _config()
     grid = pupils.make_pupil_grid(config)
-    optics = PyramidOptics(config, grid).optics.pyramid_wavefront_sensor
-    offsets = pupil_offsets_px(config) * config.diameter / config.pupil_px
+    optics = PyramidOptics.of(config, grid).sensor
+    offsets = PyramidGeometry.of(config).offsets_px() * config.diameter / config.pupil_px
     surface = pyramid_surface(offsets, 1.5)(optics.focal_grid)
     stock = np.asarray(optics.pyramid.surface_sag)
     assert np.max(np.abs(surface - stock)) < 1e-12 * np.max(np.abs(stock))
 
 
-@pytest.mark.parametrize("fast_modulation_method", [False, True])
-def test_three_faces_put_their_light_where_psidesign_lays_out_their_pupils(
-    fast_modulation_method,
-):
+@pytest.mark.parametrize("method", ["tilted", "shifted"])
+def test_three_faces_put_their_light_where_psidesign_lays_out_their_pupils(method):
     # psidesign's 3-sided layout (apex up, bounding box centred) on the 2 x separation frame;
     # a flat wavefront through a 12-step modulation (3-fold symmetric) lights the faces equally.
     config, grid, _ = _pyramid_inputs(_config(THREE_SIDED))
     flat = hcipy.Wavefront(pupils.telescope_aperture(config, grid), config.wfs_wavelength)
     flat.total_power = 1
-    image = PyramidOptics(config, grid, fast_modulation_method).image(flat)
-    estimator = PyramidEstimator(config)
-    faces = np.array([image[indices].sum() for indices in estimator._indices])
+    image = PyramidOptics.of(config, grid, method=method).image(flat)
+    estimator = PyramidEstimator.of(config)
+    faces = np.array([image[indices].sum() for indices in estimator.subapertures])
     assert faces.sum() > 0.9 * image.sum()  # the light is in the three circles
     assert np.max(np.abs(faces - faces.mean())) < 0.01 * faces.mean()
     layout = pupil_layout(
         3, config.pupil_px, config.pupil_separation_px, 2 * config.pupil_separation_px
     )
-    placed = pupil_offsets_px(config) + config.pupil_separation_px  # top, bottom left, right
+    placed = PyramidGeometry.of(config).offsets_px() + config.pupil_separation_px  # a, b, c
     assert np.allclose(placed, layout.centres_px, rtol=0, atol=1e-9)
     # Schatz et al. 2021's combination: s_x ~ c - b, s_y ~ a - (b + c) / 2.
     assert np.allclose(estimator.weights, [[0, -1, 1], [1, -0.5, -0.5]])
@@ -296,24 +291,62 @@ def test_three_faces_put_their_light_where_psidesign_lays_out_their_pupils(
 def test_fast_three_sided_pyramid_equals_hcipys_shifted_masks():
     # The 3-sided masks are not outer products: each position a pruned 2-D transform.
     config, grid, wavefront = _pyramid_inputs(_config(THREE_SIDED))
-    shifted = PyramidOptics(config, grid, fast_modulation_method=True).image(wavefront)
+    shifted = PyramidOptics.of(config, grid, method="shifted").image(wavefront)
     field = np.asarray(wavefront.electric_field, np.complex64).reshape(1, *grid.shape)
-    whole = FastPyramid(config, grid, BACKEND, detector_region="all").image_of_fields(field)[0]
+    whole = FastPyramid.of(config, grid, BACKEND, detector_region="all").image_of_fields(field)[0]
     assert np.max(np.abs(whole - shifted)) < 1e-5 * np.max(shifted)
-    fast = FastPyramid(config, grid, BACKEND)
-    with pytest.raises(ValueError, match="not separable"):
-        separable_factors(fast._masks)
-    pupils_only = fast.image_of_fields(field)[0]
-    estimator = PyramidEstimator(config)
-    inside = estimator._indices.ravel()
+    pyramid = FastPyramid.of(config, grid, BACKEND)
+    assert not pyramid.separable and pyramid.row_transforms == pyramid.positions
+    pupils_only = pyramid.image_of_fields(field)[0]
+    inside = PyramidEstimator.of(config).subapertures.ravel()
     assert np.max(np.abs(pupils_only[inside] - shifted[inside])) < 1e-5 * np.max(shifted)
     # The linearised frame against a central difference of the frames.
-    fast.set_linearisation_point(field[0])
+    pyramid.set_linearisation_point(field[0])
     change = 1j * np.random.default_rng(6).normal(size=field.shape).astype(np.float32) * field
-    linear = fast.linear_image_of_fields(change)[0]
+    linear = pyramid.linear_image_of_fields(change)[0]
     step = 1e-2
     difference = (
-        fast.image_of_fields(field + step * change)[0]
-        - fast.image_of_fields(field - step * change)[0]
+        pyramid.image_of_fields(field + step * change)[0]
+        - pyramid.image_of_fields(field - step * change)[0]
     ) / (2 * step)
     assert np.max(np.abs(linear - difference)) < 2e-3 * np.max(np.abs(linear))
+
+
+@pytest.mark.parametrize("method", ["tilted", "shifted"])
+def test_our_pyramid_optics_are_stock_hcipys_bit_for_bit(keck_pyramids, method):
+    """The 4-sided pyramid composed here from HCIPy's public pieces gives the frame of stock
+    `hcipy.ModulatedPyramidWavefrontSensorOptics` exactly, with either modulation method."""
+    config, grid, wavefront = keck_pyramids
+    ours = PyramidOptics.of(config, grid, method=method)
+    sensor = hcipy.PyramidWavefrontSensorOptics(
+        grid,
+        ours.output_grid,
+        separation=config.pupil_separation_px * config.diameter / config.pupil_px,
+        pupil_diameter=config.diameter,
+        wavelength_0=config.wfs_wavelength,
+    )
+    stock = hcipy.ModulatedPyramidWavefrontSensorOptics(
+        sensor,
+        config.modulation_radius_lambda_d * config.wfs_wavelength / config.diameter,
+        config.modulation_steps,
+        fast_modulation_method=method == "shifted",
+    )
+    frames = stock.forward(wavefront)
+    expected = sum(np.asarray(frame.power) for frame in frames) / len(frames)
+    expected = bin_to_detector(expected[None], config.optics_oversampling)[0]
+    assert np.array_equal(ours.image(wavefront), expected)
+
+
+def test_a_fast_pyramid_runs_with_the_reference_science_camera(store):
+    """Engines are builders of parts: the fast engine's pyramid with the stock-HCIPy science
+    camera closes the same loop, and its Strehl is the fast camera's to 1e-3 (complex64 against
+    complex128 of the same residual)."""
+    config = _config(SMALL)
+    own = fast.build(config, store, options=LoopOptions(photon_noise=False))
+    parts = fast.parts(config)
+    parts.camera = ScienceCamera(config, parts.grid, parts.aperture)
+    mixed = assemble(config, parts, store, options=LoopOptions(photon_noise=False))
+    assert mixed.calibration.reused  # the same fast calibration
+    strehl = np.array([[loop.step()["strehl"] for loop in (own, mixed)] for _ in range(20)])
+    assert strehl[-1, 1] > strehl[0, 1] + 0.3  # the loop closed
+    assert np.max(np.abs(strehl[:, 0] - strehl[:, 1])) < 1e-3

@@ -20,9 +20,11 @@ from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, largest_eigenvalue, tikhonov_inverse
 from psisim.control.reconstructor import HalfPrecisionReconstructor, loop_reconstructor
-from psisim.disturbances.atmosphere import CachedSplineAtmosphere, bspline5_weights, remove_modes
-from psisim.engines.fast import FastEngine
+from psisim.disturbances.atmosphere import CachedSplineAtmosphere, Turbulence, bspline5_weights
+from psisim.engines import fast, reference
+from psisim.engines.assembly import calibrator_of
 from psisim.optics import pupils
+from psisim.optics.pupil_modes import PupilModes, remove_modes
 
 SMALL = ["dm.actuators_across=12", "wfs.pupil_px=24", "wfs.modulation_steps=8"]
 
@@ -66,20 +68,23 @@ def test_half_precision_product_is_the_float16_matrix_times_the_vector():
 @pytest.fixture(scope="module")
 def keck_calibration(store):
     """The full Keck II configuration calibrated by push-pull (float32 loop) and by the
-    Jacobian: the engines are built once and reused by the loop tests."""
+    Jacobian: the loops are built once and reused by the loop tests."""
     config = _config(duration=1.0)
     push_pull = dataclasses.replace(
         config, interaction="push-pull", reconstructor_precision="float32"
     )
     return {
-        "push-pull": FastEngine(push_pull, store),
-        "jacobian": FastEngine(dataclasses.replace(push_pull, interaction="jacobian"), store),
+        "push-pull": (push_pull, fast.build(push_pull, store)),
+        "jacobian": (
+            dataclasses.replace(push_pull, interaction="jacobian"),
+            fast.build(dataclasses.replace(push_pull, interaction="jacobian"), store),
+        ),
     }
 
 
 def test_half_precision_commands_are_within_1e3_of_float32(keck_calibration):
-    engine = keck_calibration["push-pull"]
-    matrix = engine.reconstructor  # the float32 loop's
+    _, loop = keck_calibration["push-pull"]
+    matrix = loop.controllers[0].reconstructor  # the float32 loop's
     half = loop_reconstructor(matrix, "float16")
     rng = np.random.default_rng(1)
     for _ in range(5):  # slopes of the size the loop sees
@@ -88,18 +93,18 @@ def test_half_precision_commands_are_within_1e3_of_float32(keck_calibration):
         assert np.linalg.norm(half @ slopes - exact) < 1e-3 * np.linalg.norm(exact)
 
 
-def _mean_strehl(engine, steps: int = 1000) -> float:
-    """Mean Strehl of ``steps`` loop steps from the engine's initial state (same seed)."""
-    return float(np.mean([engine.step()["strehl"] for _ in range(steps)]))
+def _mean_strehl(loop, steps: int = 1000) -> float:
+    """Mean Strehl of ``steps`` loop steps from the loop's initial state (same seed)."""
+    return float(np.mean([loop.step()["strehl"] for _ in range(steps)]))
 
 
 @pytest.fixture(scope="module")
 def baseline_strehl(keck_calibration):
     """1 s of the full Keck II loop: push-pull calibration, float32 reconstructor."""
-    engine = keck_calibration["push-pull"]
-    state = engine.state()
-    strehl = _mean_strehl(engine)
-    engine.restore(state)
+    _, loop = keck_calibration["push-pull"]
+    state = loop.state()
+    strehl = _mean_strehl(loop)
+    loop.restore(state)
     return strehl
 
 
@@ -107,10 +112,10 @@ def baseline_strehl(keck_calibration):
 def test_half_precision_loop_keeps_the_strehl_of_a_keck_second(
     store, keck_calibration, baseline_strehl
 ):
-    config = dataclasses.replace(keck_calibration["push-pull"].config)
-    half = FastEngine(dataclasses.replace(config, reconstructor_precision="float16"), store)
-    assert half.calibration_reused  # the same calibration, only its storage differs
-    assert isinstance(half.reconstructor, HalfPrecisionReconstructor)
+    config, _ = keck_calibration["push-pull"]
+    half = fast.build(dataclasses.replace(config, reconstructor_precision="float16"), store)
+    assert half.calibration.reused  # the same calibration, only its storage differs
+    assert isinstance(half.controllers[0].reconstructor, HalfPrecisionReconstructor)
     assert baseline_strehl > 0.5  # the loop is closed (L band, 4th magnitude)
     assert abs(_mean_strehl(half) - baseline_strehl) < 0.005
 
@@ -121,19 +126,17 @@ def test_half_precision_loop_keeps_the_strehl_of_a_keck_second(
 @pytest.mark.parametrize("oversampling", [1, 2])
 def test_jacobian_columns_are_within_half_a_percent_of_push_pull(oversampling):
     config = _config([*SMALL, f"simulation.optics_oversampling={oversampling}"])
-    jacobian = FastEngine(
-        dataclasses.replace(config, interaction="jacobian"), None, calibrated=False
-    )
-    push_pull = FastEngine(
-        dataclasses.replace(config, interaction="push-pull"), None, calibrated=False
-    )
-    batches = jacobian.calibration_batches()
+    jacobian = calibrator_of(fast.parts(dataclasses.replace(config, interaction="jacobian")))
+    push_pull = calibrator_of(fast.parts(dataclasses.replace(config, interaction="push-pull")))
+    assert (jacobian.method, push_pull.method) == ("jacobian", "push-pull")
+    batches = jacobian.batches()
+    actuators = push_pull.actuators
     indices = np.concatenate(batches)
-    assert np.array_equal(np.sort(indices), np.arange(jacobian.actuator_count))
-    derivative = np.zeros((jacobian.estimator.reference_slopes.size, jacobian.actuator_count))
+    assert np.array_equal(np.sort(indices), np.arange(actuators))
+    derivative = np.zeros((jacobian.estimator.measurements, actuators))
     for batch in batches:
-        derivative[:, batch] = jacobian.interaction_columns(batch)
-    poked = push_pull.interaction_columns(np.arange(push_pull.actuator_count))
+        derivative[:, batch] = jacobian.columns(batch)
+    poked = push_pull.columns(np.arange(actuators))
     error = np.linalg.norm(derivative - poked, axis=0) / np.linalg.norm(poked, axis=0)
     assert np.max(error) < 0.005
     # The difference is push-pull's own nonlinearity, not noise: it is not zero.
@@ -144,18 +147,17 @@ def test_mirror_symmetry_gives_the_columns_computed_one_by_one():
     config = _config(
         [*SMALL, "simulation.optics_oversampling=2", "simulation.interaction=jacobian"]
     )
-    engine = FastEngine(config, None, calibrated=False)
-    batches = engine.calibration_batches()
-    symmetry = engine._symmetry
+    jacobian = calibrator_of(fast.parts(config))
+    batches = jacobian.batches()
+    symmetry, actuators = jacobian.symmetry, jacobian.mirror.actuator_count
     assert symmetry is not None  # Keck's pupil, the DM and the pyramid are mirror-symmetric
-    assert len(symmetry.orbits) < 0.3 * engine.actuator_count  # about a quarter of the frames
+    assert len(symmetry.orbits) < 0.3 * actuators  # about a quarter of the frames
     mirrored = {}
     for batch in batches:
-        for index, column in zip(batch, engine.interaction_columns(batch).T, strict=True):
+        for index, column in zip(batch, jacobian.columns(batch).T, strict=True):
             mirrored[int(index)] = column
-    engine._symmetry = None
-    for index in (0, engine.actuator_count // 3, engine.actuator_count - 1):
-        direct = engine.interaction_columns(np.array([index]))[:, 0]
+    for index in (0, actuators // 3, actuators - 1):
+        direct = jacobian.columns(np.array([index]), mirrored=False)[:, 0]
         assert np.linalg.norm(mirrored[index] - direct) < 1e-5 * np.linalg.norm(direct)
 
 
@@ -169,28 +171,28 @@ def test_an_asymmetric_pupil_is_calibrated_without_the_symmetry(monkeypatch):
         return hcipy.Field(aperture, grid)
 
     monkeypatch.setattr(pupils, "telescope_aperture", lopsided)
-    engine = FastEngine(config, None, calibrated=False)
-    batches = engine.calibration_batches()
-    assert engine._symmetry is None
-    assert sum(len(b) for b in batches) == engine.actuator_count
+    jacobian = calibrator_of(fast.parts(config))
+    batches = jacobian.batches()
+    assert jacobian.symmetry is None
+    assert sum(len(b) for b in batches) == jacobian.mirror.actuator_count
 
 
 @pytest.mark.slow
 def test_jacobian_loop_keeps_the_strehl_of_a_keck_second(keck_calibration, baseline_strehl):
-    engine = keck_calibration["jacobian"]
-    assert engine.interaction_method == "jacobian"
-    assert engine.calibration_key != keck_calibration["push-pull"].calibration_key
-    assert abs(_mean_strehl(engine) - baseline_strehl) < 0.005
+    _, loop = keck_calibration["jacobian"]
+    assert loop.calibration.method == "jacobian"
+    assert loop.calibration.key != keck_calibration["push-pull"][1].calibration.key
+    assert abs(_mean_strehl(loop) - baseline_strehl) < 0.005
 
 
 def test_the_reference_engine_keys_its_calibration_as_push_pull():
-    from psisim.engines.reference import ReferenceEngine
-
     config = _config([*SMALL, "simulation.interaction=jacobian"])
-    reference = ReferenceEngine(config, None, calibrated=False)
-    assert reference.interaction_method == "push-pull"
-    assert reference.calibration_key == (
-        dataclasses.replace(config, interaction="push-pull").calibration_key
+    stock = reference.build(config, None, calibrated=False)
+    assert stock.calibration.method == "push-pull"
+    assert (
+        stock.calibration.key
+        == reference.KIND.store_key(config)
+        == ("reference-" + dataclasses.replace(config, interaction="push-pull").calibration_key)
     )
 
 
@@ -231,8 +233,7 @@ def test_filter_atmosphere_equals_hcipys_layer_over_1000_steps_and_extrusions():
     config = dataclasses.replace(
         _config(), outer_scale=20.0, layers=((0.6, 30.0, -11.0), (0.4, -7.0, 19.0)), r0=0.2
     )
-    weights = np.full(grid.size, 1 / grid.size)
-    modes = pupils.tip_tilt_basis(grid, weights)
+    modes = PupilModes(grid, np.ones(grid.size))
     reference_layers = [
         hcipy.InfiniteAtmosphericLayer(
             grid,
@@ -247,7 +248,7 @@ def test_filter_atmosphere_equals_hcipys_layer_over_1000_steps_and_extrusions():
         )
     ]
     filtered = CachedSplineAtmosphere(
-        config, grid, modes, weights, np.random.SeedSequence(9).spawn(2)
+        Turbulence.of(config), grid, np.random.SeedSequence(9).spawn(2), modes
     )
     worst = 0.0
     for step in range(1, 1001):
@@ -256,7 +257,7 @@ def test_filter_atmosphere_equals_hcipys_layer_over_1000_steps_and_extrusions():
             layer.t = time
         filtered.evolve_until(time)
         expected = sum(np.asarray(layer.phase_for(1.0)) for layer in reference_layers)
-        expected = remove_modes(expected, modes, weights)  # piston, tip and tilt, as the loop's
+        expected = remove_modes(expected, modes.basis, modes.weights)  # as the loop's
         result = filtered.phase(1.0)
         worst = max(worst, np.max(np.abs(result - expected)) / np.max(np.abs(expected)))
     assert worst < 1e-10

@@ -11,7 +11,7 @@ from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
 from psisim.products.run import loop_health
 
 PAPER_SAMPLING = [  # 52 px for 40 actuators, as 156 px for 120
@@ -27,9 +27,9 @@ def _residuals(tmp_path, oversampling: int, steps: int = 600) -> np.ndarray:
     system_overrides, scenario_overrides = split_overrides(overrides)
     system = load_system("psi-red", system_overrides)
     config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0, 1)
-    engine = FastEngine(config, CalibrationStore(tmp_path))
-    assert engine.estimator.reference_slopes.size == 2 * 2128  # the same 52 px detector either way
-    return np.array([engine.step()["wfe_nm"] for _ in range(steps)])
+    loop = fast.build(config, CalibrationStore(tmp_path))
+    assert loop.calibration.slopes == 2 * 2128  # the same 52 px detector either way
+    return np.array([loop.step()["wfe_nm"] for _ in range(steps)])
 
 
 @pytest.mark.slow
@@ -50,8 +50,8 @@ def keck_one_second(tmp_path_factory):
     for faces in (4, 3):
         system = load_system("keck2", [f"wfs.pyramid_faces={faces}"])
         config = simulation_config(system, scenario_for(system, None), 1.0)
-        engine = FastEngine(config, store)
-        telemetry = [engine.step() for _ in range(config.steps)]
+        loop = fast.build(config, store)
+        telemetry = [loop.step() for _ in range(config.steps)]
         strehl = np.mean([t["strehl"] for t in telemetry])
         results[faces] = strehl, loop_health([t["wfe_nm"] for t in telemetry])
     return results
@@ -105,20 +105,21 @@ def test_a_tip_tilt_loop_corrects_the_turbulence_tip_tilt_the_dm_loop_leaves(tmp
         system_overrides, scenario_overrides = split_overrides([*small, *overrides])
         system = load_system("keck2", system_overrides)
         config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
-        engine = FastEngine(config, store)
-        basis, weights = engine._modes[1:], engine._weights
+        loop = fast.build(config, store)
+        basis, weights = loop.modes.tip_tilt, loop.modes.weights
+        atmosphere = loop.disturbances["atmosphere"]
         tip_tilt, wfe, on_sky = [], [], []
-        with engine.stepping():
+        with loop.stepping():
             for step in range(config.steps):
-                frame = engine.step()
+                frame = loop.step()
                 if step >= 200:  # past the loops' convergence
-                    residual = engine.atmosphere.phase(1.0) / (2 * np.pi) + sum(
-                        controller.wavefront() for controller in engine.controllers
+                    residual = atmosphere.phase(1.0) / (2 * np.pi) + sum(
+                        controller.wavefront() for controller in loop.controllers
                     )
                     tip_tilt.append(np.sum((basis @ (weights * residual)) ** 2))
                     wfe.append(frame["wfe_nm"])
                     on_sky.append(frame["tip_mas"] ** 2 + frame["tilt_mas"] ** 2)
-        return len(engine.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe), on_sky
+        return len(loop.controllers), np.sqrt(np.mean(tip_tilt)) * 1e9, np.mean(wfe), on_sky
 
     loops, dm_only_tip_tilt, _, dm_only_sky = run([kept])
     assert loops == 1

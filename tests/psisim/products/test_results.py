@@ -22,7 +22,7 @@ from psisim.products.results import (
     summary_table,
 )
 
-REPOSITORY_RESULTS = Path(__file__).resolve().parent.parent / "results"
+REPOSITORY_RESULTS = Path(__file__).resolve().parents[3] / "results"
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ import hashlib
 import json
 import os
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -26,7 +27,8 @@ from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
 from psisim.control.controllers import Integrator
-from psisim.engines.reference import ReferenceEngine
+from psisim.engines import reference
+from psisim.engines.loop import LoopOptions
 
 SMALL = ["dm.actuators_across=12", "wfs.pupil_px=24", "wfs.modulation_steps=8"]
 NO_TURBULENCE = [
@@ -46,20 +48,19 @@ def _config(overrides=(), duration=0.05, seed=None):
     return simulation_config(system, scenario_for(system, None, scenario_overrides), duration, seed)
 
 
-def _engine(store, overrides=(), duration=0.05, seed=None):
-    return ReferenceEngine(_config(overrides, duration, seed), store)
+def _loop(store, overrides=(), duration=0.05, seed=None, options=None):
+    return reference.build(_config(overrides, duration, seed), store, options=options)
 
 
 def test_loop_converges_on_a_static_aberration_the_dm_can_make(store):
-    engine = _engine(store, [*NO_TURBULENCE, "scenario.guide_star.magnitude=0"])
-    rng = np.random.default_rng(3)
-    shape = engine.deformable_mirror.influence_functions.transformation_matrix @ rng.normal(
-        size=engine.actuator_count
-    )
-    inside = np.asarray(engine.aperture) > 0.5
+    overrides = [*NO_TURBULENCE, "scenario.guide_star.magnitude=0"]
+    parts = reference.parts(_config(overrides))
+    influence = parts.mirror.influence
+    shape = influence @ np.random.default_rng(3).normal(size=influence.shape[1])
+    inside = np.asarray(parts.aperture) > 0.5
     shape *= 400e-9 / np.std(shape[inside])  # 400 nm RMS of wavefront
-    engine.aberrations.screen_wavefront = np.asarray(shape)
-    frames = [engine.step() for _ in range(60)]
+    loop = _loop(store, overrides, options=LoopOptions(static_wavefront=shape))
+    frames = [loop.step() for _ in range(60)]
     assert frames[0]["strehl"] < 0.7
     assert frames[-1]["strehl"] > 0.99
     assert frames[-1]["wfe_nm"] < 0.1 * frames[0]["wfe_nm"]
@@ -71,16 +72,15 @@ def test_loop_corrects_a_static_power_law_screen(store):
         "scenario.aberrations.phase_psd_exponent=-4",
         "scenario.guide_star.magnitude=0",
     ]
-    engine = _engine(store, [*NO_TURBULENCE, *aberration])
-    frames = [engine.step() for _ in range(60)]
+    loop = _loop(store, [*NO_TURBULENCE, *aberration])
+    frames = [loop.step() for _ in range(60)]
     # What is left is what 12 actuators cannot fit on the segmented pupil.
     assert frames[-1]["wfe_nm"] < frames[0]["wfe_nm"] / 2.5
     assert frames[-1]["strehl"] > frames[0]["strehl"] + 0.3
 
 
 def test_no_error_at_all_gives_a_perfect_strehl(store):
-    engine = _engine(store, NO_TURBULENCE)
-    frame = engine.step()
+    frame = _loop(store, NO_TURBULENCE).step()
     assert frame["strehl"] == pytest.approx(1.0, abs=1e-6)
     assert frame["wfe_nm"] < 0.1  # what is left of a 1e-6 arcsec seeing
 
@@ -88,12 +88,12 @@ def test_no_error_at_all_gives_a_perfect_strehl(store):
 def test_the_same_seed_gives_identical_telemetry(store):
     runs = []
     for seed in (11, 11, 12):
-        engine = _engine(store, seed=seed)
+        loop = _loop(store, seed=seed)
         runs.append(
             np.array(
                 [
                     [f["strehl"], f["wfe_nm"], f["slopes_rms"]]
-                    for f in (engine.step() for _ in range(15))
+                    for f in (loop.step() for _ in range(15))
                 ]
             )
         )
@@ -102,14 +102,15 @@ def test_the_same_seed_gives_identical_telemetry(store):
 
 
 def test_calibration_is_stored_and_reused(store):
-    first = _engine(store)
-    second = _engine(store, ["scenario.atmosphere.seeing=0.8 arcsec"])  # same calibration key
-    assert second.calibration_reused
-    assert np.array_equal(first.reconstructor, second.reconstructor)
-    other = _engine(store, ["simulation.rcond=0.01"])  # rcond is in the key: calibrated anew
-    assert other.config.calibration_key != first.config.calibration_key
-    assert not other.calibration_reused
-    assert not np.array_equal(other.reconstructor, first.reconstructor)
+    first = _loop(store)
+    second = _loop(store, ["scenario.atmosphere.seeing=0.8 arcsec"])  # same calibration key
+    assert second.calibration.reused
+    matrix = first.controllers[0].reconstructor
+    assert np.array_equal(matrix, second.controllers[0].reconstructor)
+    other = _loop(store, ["simulation.rcond=0.01"])  # rcond is in the key: calibrated anew
+    assert other.calibration.key != first.calibration.key
+    assert not other.calibration.reused
+    assert not np.array_equal(other.controllers[0].reconstructor, matrix)
 
 
 def _psisim(*args, cwd=None):
@@ -234,10 +235,10 @@ def test_sigterm_stops_a_run_with_a_checkpoint_even_when_started_ignoring_sigint
 def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
     # Two integrators at half the gain on the same DM are the one integrator of the paper (the
     # loop is linear in the commands): the step runs its controllers, not one wired-in loop.
-    one, two = _engine(store), _engine(store)
+    one, two = _loop(store), _loop(store)
     main = two.controllers[0]
-    half = dict(delay_frames=two.config.delay_frames, surface=two.surface, selection=main.selection)
-    two.controllers = [
+    half = dict(delay_frames=_config().delay_frames, surface=main.surface, sensor=main.sensor)
+    two.controllers = [  # the loop's controllers are a list it runs in turn, whatever it holds
         Integrator(main.reconstructor, main.gain / 2, **half),
         Integrator(main.reconstructor, main.gain / 2, **half),
     ]
@@ -414,10 +415,9 @@ def test_a_tip_tilt_loop_is_its_own_configuration_on_the_same_calibration():
 def test_telemetry_gives_the_residual_tip_tilt_on_the_sky(store):
     """A 20 mas tilt of the wavefront along x (an OPD of 20 mas x x) reads 20 mas of tip and no
     tilt in the first frame's telemetry (before any command acts)."""
-    engine = _engine(store, NO_TURBULENCE)
     angle = 20 / (180 / np.pi * 3600e3)  # rad
-    engine.aberrations.screen_wavefront = angle * np.asarray(engine.pupil_grid.x)
-    frame = engine.step()
+    tilt = angle * np.asarray(reference.parts(_config(NO_TURBULENCE)).grid.x)
+    frame = _loop(store, NO_TURBULENCE, options=LoopOptions(static_wavefront=tilt)).step()
     assert frame["tip_mas"] == pytest.approx(20, rel=1e-6)
     assert abs(frame["tilt_mas"]) < 1e-6
 
@@ -438,3 +438,38 @@ def test_an_accumulator_kept_before_a_telemetry_column_reads_it_as_unknown():
     frame = {column: 3.0 for column in TELEMETRY_COLUMNS}
     restored.add(frame | {"psf": np.zeros(4), "coronagraph": np.zeros(4), "slopes": np.zeros(2)})
     assert restored.telemetry["tip_mas"][-1] == 3.0 and restored.telemetry["wfe_nm"] == [1, 2, 3]
+
+
+CHECKPOINT_V1 = Path(__file__).resolve().parents[2] / "data" / "checkpoint-v1"
+
+
+def test_a_checkpoint_written_before_the_loop_of_components_resumes(tmp_path):
+    """``tests/data/checkpoint-v1``: a small Keck II (fast engine, seed 3) interrupted after 21
+    of its 50 steps by the engines before issue 28's `Loop`, kept as that code wrote it. It
+    resumes, and its last 29 steps are those of the same run made now without a stop (bit for bit
+    on the processor that wrote it, an AMD EPYC; round-off elsewhere, hence the tolerance)."""
+    from psisim.config import config_from_dict
+    from psisim.products.run import read_checkpoint, simulate
+
+    folder = tmp_path / "resumed"
+    shutil.copytree(CHECKPOINT_V1, folder)
+    assert "version" not in read_checkpoint(folder / "checkpoint.pkl")  # layout 1
+    config = config_from_dict(json.loads((folder / "run.json").read_text())["config"])
+    store = CalibrationStore(tmp_path / "store")
+    assert simulate(config, folder, store)["status"] == "complete"
+    simulate(config, tmp_path / "whole", store)
+    resumed, whole = (Table.read(tmp_path / f / "telemetry.ecsv") for f in ("resumed", "whole"))
+    assert len(resumed) == len(whole) == 50
+    for column in ("wfe_nm", "strehl"):
+        assert np.allclose(resumed[column], whole[column], rtol=1e-3, atol=1e-6)
+
+
+def test_a_checkpoint_of_a_later_layout_is_refused_in_one_line(tmp_path):
+    folder = tmp_path / "run"
+    shutil.copytree(CHECKPOINT_V1, folder)
+    record = json.loads((folder / "run.json").read_text())
+    (folder / "run.json").write_text(json.dumps(record | {"checkpoint_layout": 99}))
+    result = _psisim("run", "--out", str(folder), "--resume", "--calibration-dir", str(tmp_path))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "layout version 99" in lines[0] and "newer" in lines[0]

@@ -12,8 +12,7 @@ from psidesign.definitions.system import load_system
 from psisim.cli import main
 from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
-from psisim.disturbances.atmosphere import remove_modes
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
 from psisim.studies.breakdown import DMFit
 
 SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
@@ -31,29 +30,29 @@ def test_the_dm_fit_of_the_turbulence_is_the_budget_s_fitting_error(tmp_path):
     budget's kappa (d/r0)^(5/3) with kappa = 0.28, within 15% (measured 111 nm against 117; at 120
     px 114; an ideal square-band mirror would leave 106)."""
     system, scenario = _definition(["scenario.atmosphere.wind_speed=20 m/s"])
-    engine = FastEngine(
+    loop = fast.build(
         simulation_config(system, scenario, 1.0), CalibrationStore(tmp_path), calibrated=False
     )
-    fit = DMFit(engine.influence, engine._weights)
+    fit = DMFit(loop.deformable_mirror.influence, loop.modes.weights)
+    atmosphere = loop.disturbances["atmosphere"]
     variances = []
     for time in np.arange(0, 2.0, 0.1):
-        engine.atmosphere.evolve_until(time)
-        turbulence = engine.atmosphere.phase(1.0) / (2 * np.pi)
-        left = remove_modes(fit.out_of_band(turbulence), engine._modes, engine._weights)
-        variances.append(np.sum(engine._weights * left**2))
+        left = fit.out_of_band(atmosphere.wavefront(time))
+        variances.append(loop.modes.mean_square(left, removed=3))
     fitting = {t.name: t.wfe_nm for t in compute_budget(system, scenario).terms}["DM fitting"]
     assert np.sqrt(np.mean(variances)) * 1e9 == pytest.approx(fitting, rel=0.15)
 
 
 def test_a_dm_fit_reproduces_what_the_dm_can_make(tmp_path):
     system, scenario = _definition(SMALL)
-    engine = FastEngine(
+    loop = fast.build(
         simulation_config(system, scenario, 1.0), CalibrationStore(tmp_path), calibrated=False
     )
-    fit = DMFit(engine.influence, engine._weights)
-    commands = np.random.default_rng(1).normal(scale=50e-9, size=engine.actuator_count)
-    surface = engine.influence @ commands
-    inside = engine._weights > 0
+    influence = loop.deformable_mirror.influence
+    fit = DMFit(influence, loop.modes.weights)
+    commands = np.random.default_rng(1).normal(scale=50e-9, size=influence.shape[1])
+    surface = influence @ commands
+    inside = loop.modes.weights > 0
     assert np.allclose(fit.fit(surface)[inside], surface[inside], atol=1e-12)
 
 

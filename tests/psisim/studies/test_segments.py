@@ -19,7 +19,7 @@ from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psidesign.errors import DesignError
 from psisim.config import simulation_config
-from psisim.engines.fast import FastEngine
+from psisim.engines import fast
 from psisim.products.exposures import contrast_of_run
 from psisim.studies.segments import segment_bounds, segment_path
 
@@ -49,20 +49,19 @@ def test_skipping_to_a_step_holds_what_stepping_there_holds():
     # Frozen flow with whole-pixel extrusions (10 m/s over 0.27 m pixels: one every ~27 steps)
     # and segment pistons redrawn every 50 ms: jumping to step 300 equals stepping there.
     config = _keck(segment_piston_refresh=0.05)
-    stepped = FastEngine(config, None, calibrated=False)
-    skipped = FastEngine(config, None, calibrated=False)
+    stepped = fast.build(config, None, calibrated=False).disturbances
+    skipped = fast.build(config, None, calibrated=False)
     for index in range(1, 301):
-        stepped.atmosphere.evolve_until(index / config.frame_rate)
-        stepped.aberrations.wavefront(index / config.frame_rate)
-    stepped.step_index = 300
+        for disturbance in stepped.values():
+            disturbance.wavefront(index / config.frame_rate)
     skipped.skip_to(300)
-    expected = stepped.atmosphere.phase(1.0)
-    assert np.max(np.abs(skipped.atmosphere.phase(1.0) - expected)) < 1e-9 * np.max(
-        np.abs(expected)
-    )
-    now = 301 / config.frame_rate
-    assert np.array_equal(skipped.aberrations.wavefront(now), stepped.aberrations.wavefront(now))
     assert skipped.step_index == 300
+    expected = stepped["atmosphere"].phase(1.0)
+    after = skipped.disturbances["atmosphere"].phase(1.0)
+    assert np.max(np.abs(after - expected)) < 1e-9 * np.max(np.abs(expected))
+    now = 301 / config.frame_rate
+    aberrations = skipped.disturbances["aberrations"]
+    assert np.array_equal(aberrations.wavefront(now), stepped["aberrations"].wavefront(now))
 
 
 def _run(out, *extra, calibration, check=True):

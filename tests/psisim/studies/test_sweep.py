@@ -137,7 +137,7 @@ def test_a_killed_sweep_resumes_without_redoing_finished_points(tmp_path):
 
 
 def test_the_smoke_example_is_four_20_ms_points_of_the_full_keck_configuration():
-    sweep = load_sweep(Path(__file__).resolve().parents[1] / "examples" / "sweep-smoke.toml")
+    sweep = load_sweep(Path(__file__).resolve().parents[3] / "examples" / "sweep-smoke.toml")
     assert [p.assignments for p in sweep.points] == [
         {"scenario.guide_star.magnitude": m, "seed": s} for m in (4, 8) for s in (1, 2)
     ]

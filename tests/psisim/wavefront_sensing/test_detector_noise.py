@@ -18,7 +18,7 @@ from psisim.config import simulation_config
 from psisim.optics import pupils
 from psisim.optics.science_detector import area_share, science_noise, science_pixel_arcsec
 from psisim.products.contrast import aperture_stamp, median_contrast, student_t_factor
-from psisim.wavefront_sensing.detector import WavefrontSensorDetector
+from psisim.wavefront_sensing.detector import DetectorReadout
 
 DETECTOR = ['noise="detector"']
 
@@ -90,7 +90,7 @@ def test_photon_only_detector_draws_as_before():
     # Runs made before the detector existed continue bit for bit.
     _, _, config = _psi_red(scenario_overrides=())
     photons = np.random.default_rng(1).uniform(0, 50, 5000)
-    read = WavefrontSensorDetector(config).read(photons, np.random.default_rng(7))
+    read = DetectorReadout.of(config).read(photons, np.random.default_rng(7))
     assert np.array_equal(read, np.random.default_rng(7).poisson(photons).astype(float))
 
 
@@ -99,7 +99,7 @@ def test_wfs_detector_mean_and_variance():
     # (the avalanche's excess noise on every detected electron, then the read noise).
     _, _, config = _psi_red()
     config = dataclasses.replace(config, wfs_background_photons=3.0, wfs_dark_electrons=0.5)
-    detector = WavefrontSensorDetector(config)
+    detector = DetectorReadout.of(config)
     photons = np.full(400_000, 20.0)
     read = detector.read(photons, np.random.default_rng(3))
     qe, factor = config.wfs_quantum_efficiency, config.wfs_excess_noise_factor
@@ -229,7 +229,7 @@ def test_budget_noise_photons_match_the_simulated_detector():
     per_subaperture = config.photons_per_frame * (1 / 156) ** 2 / (math.pi / 4)
     effective = effective_wfs_photons(system, scenario, per_subaperture)
     assert 0.2 * per_subaperture < effective < 0.8 * per_subaperture
-    estimator = PyramidEstimator(config)
+    estimator = PyramidEstimator.of(config)
     size = 2 * config.pupil_separation_px
     image = np.full(size * size, per_subaperture / 4 / config.photons_per_frame)
     estimator.reference_slopes = 0.0
@@ -237,7 +237,7 @@ def test_budget_noise_photons_match_the_simulated_detector():
     slopes = np.array([estimator.raw_slopes(image, rng) for _ in range(60)])
     variance = float(np.mean(np.var(slopes, axis=0)))
     photon_only = dataclasses.replace(config, **PHOTON_ONLY_DETECTOR)
-    ideal = PyramidEstimator(photon_only)
+    ideal = PyramidEstimator.of(photon_only)
     ideal_slopes = np.array([ideal.raw_slopes(image, rng) for _ in range(60)])
     assert variance == pytest.approx(1 / effective, rel=0.05)
     assert float(np.mean(np.var(ideal_slopes, axis=0))) == pytest.approx(
