@@ -4,12 +4,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+DOCS_STAMP := $(VENV)/.installed-docs
 # The main job: the PSI-Red design report with a Keck II validation run of one 18 s exposure.
 OUT := out
 KECK_RUN := $(OUT)/keck2-validation-18s
 REPORT := $(OUT)/psi-red-report.html
 
-.PHONY: run test lint clean
+.PHONY: run test lint docs clean
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,6 +24,11 @@ $(STAMP): requirements.lock pyproject.toml
 $(TEST_STAMP): $(STAMP) requirements-test.lock
 	$(BIN)/python -m pip install --quiet -r requirements.lock -r requirements-test.lock
 	touch $(TEST_STAMP)
+
+# The documentation's tools (Sphinx, numpydoc, MyST): only for `make docs`.
+$(DOCS_STAMP): $(STAMP) requirements-docs.lock
+	$(BIN)/python -m pip install --quiet -r requirements.lock -r requirements-docs.lock
+	touch $(DOCS_STAMP)
 
 # The run is simulated only when out/ holds no complete run of its configuration (--reuse);
 # `make run FORCE=1` removes it and simulates afresh. The report is rebuilt every time.
@@ -43,5 +49,10 @@ lint: $(STAMP)
 test: lint $(TEST_STAMP)
 	$(BIN)/python -m pytest -n 2 --dist loadfile
 
+# The user guide, the models, the findings and the API reference; any warning is an error.
+docs: $(DOCS_STAMP)
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	@echo "docs/_build/html/index.html"
+
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build docs/api
