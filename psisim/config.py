@@ -147,12 +147,12 @@ class SimulationConfig:
     def sampling_warning(self) -> str | None:
         """Why the closed loop is likely to diverge at this sampling, or None.
 
-        Measured (README, "Optics sampling"; 5 s runs of 40 actuators): optics sampled at 1.3 and
-        1.63 pixels per actuator diverge, 2.0 holds, and so does a 1.3 px detector whose optics
-        are sampled twice as finely (``optics_oversampling = 2``); Keck II at 1.9 holds 5 s but
-        runs away at the pupil's edge later (README, "Keck II's optics at 2x": from 4.7 s in one
-        18 s run, after 250 s in a 594 s one). What fails is the sampling of the DM and the
-        turbulence, not the detector's.
+        Measured (docs/validation.md, "Optics sampling"; 5 s runs of 40 actuators): optics
+        sampled at 1.3 and 1.63 pixels per actuator diverge, 2.0 holds, and so does a 1.3 px
+        detector whose optics are sampled twice as finely (``optics_oversampling = 2``); Keck II
+        at 1.9 holds 5 s but runs away at the pupil's edge later (docs/validation.md, "Keck II at
+        its 1x optics": from 4.7 s in one 18 s run, after 250 s in a 594 s one). What fails is
+        the sampling of the DM and the turbulence, not the detector's.
         """
         if self.pixels_per_actuator >= STABLE_PIXELS_PER_ACTUATOR:
             return None
@@ -161,7 +161,7 @@ class SimulationConfig:
             f"{self.pixels_per_actuator:.2f} pixels per actuator; loops below "
             f"{STABLE_PIXELS_PER_ACTUATOR:g} were measured to diverge or run away; "
             "simulation.optics_oversampling = 2 keeps the detector and samples the optics finer "
-            "(README, Optics sampling)"
+            "(the documentation's validation and findings, Optics sampling)"
         )
 
     @property

@@ -34,12 +34,17 @@ class RunRequest:
         record = recorded_definition(system_document, scenario_document)
         return system, scenario_from_mapping(*scenario_document), record
 
-    def config(self):
-        """The `psisim.config.SimulationConfig` this request resolves to today."""
+    def resolve(self):
+        """The `psisim.config.SimulationConfig` this request resolves to today, and the record
+        of the definition as used."""
         from psisim.config import simulation_config
 
-        system, scenario, _ = self.definition()
-        return simulation_config(system, scenario, self.duration, self.seed)
+        system, scenario, record = self.definition()
+        return simulation_config(system, scenario, self.duration, self.seed), record
+
+    def config(self):
+        """The `psisim.config.SimulationConfig` this request resolves to today."""
+        return self.resolve()[0]
 
     def to_dict(self) -> dict:
         return asdict(self) | {"overrides": list(self.overrides)}

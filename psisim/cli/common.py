@@ -89,3 +89,13 @@ def number_list(text: str, option: str) -> list[float]:
         return [float(item) for item in text.split(",") if item.strip()]
     except ValueError:
         raise DesignError(f"{option} {text}: expected numbers separated by commas") from None
+
+
+def add_cluster_options(parser, default: str = "") -> None:
+    """``--scheduler`` (an existing Dask scheduler) and ``--workers`` (a local cluster's)."""
+    parser.add_argument(
+        "--scheduler", metavar="ADDRESS", help=f"an existing Dask scheduler{default}"
+    )
+    parser.add_argument(
+        "--workers", type=int, metavar="K", help="local worker processes (default: one per core)"
+    )

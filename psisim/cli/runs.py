@@ -14,6 +14,7 @@ from psisim.cli.common import (
     ENGINES,
     ESTIMATE_STEPS,
     add_calibration_dir,
+    add_cluster_options,
     add_format,
     calibration_store,
     positive_count,
@@ -93,10 +94,7 @@ def run(args: argparse.Namespace) -> int:
     config = definition = request = None
     if not args.resume:
         request = request_of(args, args.scenario, args.duration, args.seed)
-        system, scenario, definition = request.definition()
-        from psisim.config import simulation_config
-
-        config = simulation_config(system, scenario, args.duration, args.seed)
+        config, definition = request.resolve()
     store = calibration_store(args)
     if args.dry_run:
         engine_kind(args.engine).check_memory(config)
@@ -308,11 +306,7 @@ def add_run(commands) -> None:
         metavar="SECONDS",
         help="loop closed from a flat DM this long before each segment, not recorded (0.1)",
     )
-    scheduler = parser.add_mutually_exclusive_group()
-    scheduler.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
-    scheduler.add_argument(
-        "--workers", type=int, metavar="K", help="local worker processes (default: one per core)"
-    )
+    add_cluster_options(parser.add_mutually_exclusive_group())
     add_calibration_dir(parser)
     parser.set_defaults(run=run)
 

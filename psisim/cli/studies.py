@@ -10,6 +10,7 @@ from psidesign.cli import add_system_options
 from psidesign.errors import DesignError
 from psisim.cli.common import (
     add_calibration_dir,
+    add_cluster_options,
     add_format,
     calibration_store,
     number_list,
@@ -187,12 +188,7 @@ def add_commands(commands) -> None:
         "sweep", help="run a grid of configurations as Dask tasks, with a summary table"
     )
     grid.add_argument("sweep", metavar="SWEEP.toml", help="the sweep definition")
-    grid.add_argument(
-        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (default: a local one)"
-    )
-    grid.add_argument(
-        "--workers", type=int, metavar="N", help="local worker processes (default: one per core)"
-    )
+    add_cluster_options(grid, " (default: a local one)")
     grid.add_argument("--out", metavar="DIR", help="sweep folder (default: sweeps/NAME)")
     grid.add_argument(
         "--calibration-dir",

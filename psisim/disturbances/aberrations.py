@@ -13,6 +13,8 @@ Every draw comes from the generator passed in; the same seed gives the same erro
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from psidesign.budget.static_aberrations import power_law_screen
@@ -31,11 +33,56 @@ def segment_pistons(
     return pistons * (rms / spread) if spread > 0 else pistons
 
 
-class Aberrations:
-    """The non-atmospheric errors of a run, as a wavefront [m] on the pupil grid."""
+@dataclass(frozen=True)
+class StaticErrors:
+    """What the non-atmospheric errors are drawn from.
 
-    def __init__(self, config, grid, aperture, segments, rng: np.random.Generator):
-        self.config = config
+    Parameters
+    ----------
+    segment_piston_rms : float
+        Surface RMS [m] of the segments' pistons (0: none).
+    segment_piston_refresh : float or None
+        Seconds between draws (None: drawn once).
+    phase_peak_to_valley : float
+        Of the power-law screen over the aperture [m of wavefront] (0: none).
+    phase_psd_exponent : float
+        The screen's power-law exponent.
+    phase_refresh : float or None
+        Seconds between draws (None: drawn once).
+    """
+
+    segment_piston_rms: float = 0.0
+    segment_piston_refresh: float | None = None
+    phase_peak_to_valley: float = 0.0
+    phase_psd_exponent: float = -2.0
+    phase_refresh: float | None = None
+
+    @classmethod
+    def of(cls, config) -> StaticErrors:
+        return cls(
+            config.segment_piston_rms,
+            config.segment_piston_refresh,
+            config.phase_peak_to_valley,
+            config.phase_psd_exponent,
+            config.phase_refresh,
+        )
+
+
+class Aberrations:
+    """The non-atmospheric errors of a run, as a wavefront [m] on the pupil grid.
+
+    Parameters
+    ----------
+    errors : StaticErrors
+    grid : hcipy.Grid
+    aperture : array_like
+    segments : scipy.sparse matrix or None
+        Each segment's transmission on the grid, (pixels, segments) (`psisim.optics.pupils`).
+    rng : numpy.random.Generator
+    """
+
+    def __init__(self, errors: StaticErrors, grid, aperture, segments, rng: np.random.Generator):
+        self.errors = errors
         self._shape = grid.shape
         self._inside = np.asarray(aperture) > 0.5
         self._segments = segments
@@ -51,21 +98,21 @@ class Aberrations:
 
     def wavefront(self, time: float) -> np.ndarray:
         """The errors at ``time`` [m of wavefront], redrawn when their refresh time has come."""
-        config = self.config
-        if config.segment_piston_rms > 0 and self._due(
-            self._pistons_drawn_at, config.segment_piston_refresh, time
+        errors = self.errors
+        if errors.segment_piston_rms > 0 and self._due(
+            self._pistons_drawn_at, errors.segment_piston_refresh, time
         ):
             pistons = segment_pistons(
-                self._segments.shape[1], config.segment_piston_rms, self.rng, self._visible
+                self._segments.shape[1], errors.segment_piston_rms, self.rng, self._visible
             )
             self.piston_wavefront = 2 * (self._segments @ pistons)
             self._pistons_drawn_at = time
-        if config.phase_peak_to_valley > 0 and self._due(
-            self._screen_drawn_at, config.phase_refresh, time
+        if errors.phase_peak_to_valley > 0 and self._due(
+            self._screen_drawn_at, errors.phase_refresh, time
         ):
-            screen = power_law_screen(self._shape, config.phase_psd_exponent, self.rng).ravel()
+            screen = power_law_screen(self._shape, errors.phase_psd_exponent, self.rng).ravel()
             inside = screen[self._inside]
-            screen = (screen - inside.mean()) * config.phase_peak_to_valley / np.ptp(inside)
+            screen = (screen - inside.mean()) * errors.phase_peak_to_valley / np.ptp(inside)
             self.screen_wavefront = np.where(self._inside, screen, 0.0)
             self._screen_drawn_at = time
         return self.piston_wavefront + self.screen_wavefront

@@ -19,7 +19,7 @@ from psidesign.errors import DesignError
 from psisim.config import SimulationConfig, available_memory_bytes
 from psisim.control.calibration import CalibrationStore, calibrate, push_pull_columns
 from psisim.control.controllers import Integrator
-from psisim.disturbances.aberrations import Aberrations, StaticWavefront
+from psisim.disturbances.aberrations import Aberrations, StaticErrors, StaticWavefront
 from psisim.disturbances.atmosphere import Turbulence
 from psisim.disturbances.vibrations import ImageMotion, Vibrations
 from psisim.engines.loop import Calibration, Loop, LoopOptions
@@ -43,7 +43,7 @@ def random_streams(seed: int, layers: int) -> tuple[list, dict]:
 
 @dataclass(frozen=True)
 class EngineKind:
-    """An engine as the command line and the calibration store know it.
+    """An engine: how it makes its parts, and what the command line and the store know of it.
 
     Parameters
     ----------
@@ -52,14 +52,28 @@ class EngineKind:
         ``(config) -> bytes``: the engine's peak memory, calibration included.
     interaction : callable
         ``(config) -> str``: how it measures the interaction matrix of ``config``.
-    build : callable
-        ``(config, store, progress=None, calibrated=True, options=LoopOptions()) -> Loop``.
+    parts : callable
+        ``(config, **choices) -> Parts``: the engine's parts of ``config``.
     """
 
     name: str
     estimate_memory_bytes: Callable[[SimulationConfig], int]
     interaction: Callable[[SimulationConfig], str]
-    build: Callable[..., Loop]
+    parts: Callable[..., Parts]
+
+    def build(
+        self,
+        config: SimulationConfig,
+        store: CalibrationStore | None,
+        progress=None,
+        calibrated: bool = True,
+        options: LoopOptions | None = None,
+        **choices,
+    ) -> Loop:
+        """The loop of ``config`` from this engine's parts (``choices`` go to `parts`), its
+        memory checked first (see `assemble`)."""
+        self.check_memory(config)
+        return assemble(config, self.parts(config, **choices), store, progress, calibrated, options)
 
     def calibration_key(self, config: SimulationConfig) -> str:
         """`SimulationConfig.calibration_key` with this engine's way of measuring."""
@@ -247,6 +261,47 @@ def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
     return matrix, record
 
 
+def _tip_tilt_loop(config, parts: Parts, streams: dict, sensors: dict, noise: dict):
+    """The tip/tilt mirror and its integrator, reading the pyramid's means or, with a separate
+    sensor (added to ``sensors`` and its stream to ``noise``), the centroid."""
+    mirror, modes = TipTiltMirror(parts.modes), parts.modes
+    if config.tip_tilt_sensor == "separate":
+        sensors["centroid"] = CentroidSensor(
+            config.tip_tilt_wavelength, config.tip_tilt_photons, config.diameter, modes
+        )
+        noise["centroid"] = np.random.default_rng(streams["centroid noise"])
+        # Its reading is the residual's angle on the sky: the mirror's surface coefficients that
+        # take it out, the wavefront twice them.
+        reconstructor, reads = np.diag(RAD_TO_MAS / (2 * modes.mas_per_coefficient)), "centroid"
+    else:
+        probe = config.probe_fraction * config.wfs_wavelength
+        reconstructor = tip_tilt_reconstructor(parts.optics, parts.estimator, mirror, probe)
+        reads = "pyramid_means"
+    controller = Integrator(
+        reconstructor,
+        config.tip_tilt_gain,
+        config.tip_tilt_delay_frames,
+        mirror.surface,
+        sensor=reads,
+    )
+    return mirror, controller
+
+
+def _disturbances(config, parts: Parts, layer_seeds, streams: dict, options: LoopOptions):
+    """The turbulence, the non-atmospheric errors (and a static wavefront the options add)."""
+    segments = pupils.segment_matrix(config, parts.grid) if config.segment_piston_rms > 0 else None
+    aberrations_rng = np.random.default_rng(streams["aberrations"])
+    disturbances = {
+        "atmosphere": parts.atmosphere(Turbulence.of(config), parts.grid, layer_seeds, parts.modes),
+        "aberrations": Aberrations(
+            StaticErrors.of(config), parts.grid, parts.aperture, segments, aberrations_rng
+        ),
+    }
+    if options.static_wavefront is not None:
+        disturbances["static"] = StaticWavefront(options.static_wavefront)
+    return disturbances
+
+
 def assemble(
     config: SimulationConfig,
     parts: Parts,
@@ -260,77 +315,39 @@ def assemble(
     ``calibrated=False`` skips the calibration and uses a zero reconstructor of the right shape:
     the loop then does not correct anything, and is only good for timing a step.
     """
+    options = options or LoopOptions()
     matrix, calibration = _calibrated(config, parts, store, progress, calibrated)
-    modes, mirror = parts.modes, parts.mirror
     if config.tip_tilt_gain > 0:
-        leave_tip_tilt(matrix, mirror.influence, modes)
-    pyramid = PyramidSensor(parts.optics, parts.estimator)
+        leave_tip_tilt(matrix, parts.mirror.influence, parts.modes)
     stored = parts.loop_reconstructor(matrix) if parts.loop_reconstructor else matrix
     controllers = [
         Integrator(
             stored,
             config.gain,
             config.delay_frames,
-            mirror.surface,
+            parts.mirror.surface,
             parts.reconstructor_dtype,
             sensor="pyramid",
         )
     ]
     layer_seeds, streams = random_streams(config.seed, len(config.layers))
-    sensors = {"pyramid": pyramid}
+    sensors = {"pyramid": PyramidSensor(parts.optics, parts.estimator)}
     noise = {"pyramid": np.random.default_rng(streams["pyramid noise"])}
     tip_tilt_mirror = None
     if config.tip_tilt_gain > 0:
-        tip_tilt_mirror = TipTiltMirror(modes)
-        if config.tip_tilt_sensor == "separate":
-            sensors["centroid"] = CentroidSensor(
-                config.tip_tilt_wavelength, config.tip_tilt_photons, config.diameter, modes
-            )
-            noise["centroid"] = np.random.default_rng(streams["centroid noise"])
-            # Its reading is the residual's angle on the sky: the mirror's surface coefficients
-            # that take it out, the wavefront twice them.
-            reconstructor, reads = np.diag(RAD_TO_MAS / (2 * modes.mas_per_coefficient)), "centroid"
-        else:
-            probe = config.probe_fraction * config.wfs_wavelength
-            reconstructor = tip_tilt_reconstructor(
-                parts.optics, parts.estimator, tip_tilt_mirror, probe
-            )
-            reads = "pyramid_means"
-        controllers.append(
-            Integrator(
-                reconstructor,
-                config.tip_tilt_gain,
-                config.tip_tilt_delay_frames,
-                tip_tilt_mirror.surface,
-                sensor=reads,
-            )
-        )
-    segments = (
-        pupils.segment_matrix(config, parts.grid) if (config.segment_piston_rms > 0) else None
-    )
-    disturbances = {
-        "atmosphere": parts.atmosphere(Turbulence.of(config), parts.grid, layer_seeds, modes),
-        "aberrations": Aberrations(
-            config,
-            parts.grid,
-            parts.aperture,
-            segments,
-            np.random.default_rng(streams["aberrations"]),
-        ),
-    }
-    options = options or LoopOptions()
-    if options.static_wavefront is not None:
-        disturbances["static"] = StaticWavefront(options.static_wavefront)
+        tip_tilt_mirror, controller = _tip_tilt_loop(config, parts, streams, sensors, noise)
+        controllers.append(controller)
+    disturbances = _disturbances(config, parts, layer_seeds, streams, options)
     vibrations = Vibrations.of(config, np.random.default_rng(streams["vibrations"]))
     return Loop(
         frame_rate=config.frame_rate,
-        modes=modes,
+        modes=parts.modes,
         disturbances=disturbances,
-        image_motion=ImageMotion(vibrations, modes) if vibrations else None,
+        image_motion=ImageMotion(vibrations, parts.modes) if vibrations else None,
         sensors=sensors,
         noise=noise,
         controllers=controllers,
-        deformable_mirror=mirror,
+        deformable_mirror=parts.mirror,
         camera=parts.camera,
         calibration=calibration,
         substeps=config.tip_tilt_rate,

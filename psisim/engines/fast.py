@@ -30,8 +30,7 @@ from psisim.control.calibration import tikhonov_inverse
 from psisim.control.reconstructor import loop_reconstructor
 from psisim.control.symmetry import MirrorSymmetry
 from psisim.disturbances.atmosphere import CachedSplineAtmosphere
-from psisim.engines.assembly import EngineKind, Parts, PushPull, assemble, pupil_of
-from psisim.engines.loop import Loop, LoopOptions
+from psisim.engines.assembly import EngineKind, Parts, PushPull, pupil_of
 from psisim.optics.deformable_mirror import InfluenceMirror, make_deformable_mirror
 from psisim.optics.fast_science_camera import FastScienceCamera
 from psisim.optics.pupil_field import PupilField
@@ -193,17 +192,7 @@ def parts(config: SimulationConfig, backend: Backend | None = None) -> Parts:
     )
 
 
-def build(
-    config: SimulationConfig,
-    store,
-    progress=None,
-    calibrated: bool = True,
-    options: LoopOptions | None = None,
-    backend: Backend | None = None,
-) -> Loop:
-    """The fast engine's loop of ``config`` (see `psisim.engines.assembly.assemble`)."""
-    KIND.check_memory(config)
-    return assemble(config, parts(config, backend), store, progress, calibrated, options)
-
-
-KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: config.interaction, build)
+KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: config.interaction, parts)
+#: The fast engine's loop of a configuration (`EngineKind.build`; ``backend=`` chooses the array
+#: module).
+build = KIND.build

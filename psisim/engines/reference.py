@@ -13,8 +13,7 @@ import math
 
 from psisim.config import SimulationConfig
 from psisim.disturbances.atmosphere import Atmosphere
-from psisim.engines.assembly import EngineKind, Parts, PushPull, assemble, pupil_of
-from psisim.engines.loop import Loop, LoopOptions
+from psisim.engines.assembly import EngineKind, Parts, PushPull, pupil_of
 from psisim.optics.deformable_mirror import StockMirror, make_deformable_mirror
 from psisim.optics.science_camera import ScienceCamera
 from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidOptics
@@ -64,19 +63,7 @@ def parts(config: SimulationConfig, fast_modulation_method: bool = False) -> Par
     )
 
 
-def build(
-    config: SimulationConfig,
-    store,
-    progress=None,
-    calibrated: bool = True,
-    options: LoopOptions | None = None,
-    fast_modulation_method: bool = False,
-) -> Loop:
-    """The reference engine's loop of ``config`` (see `psisim.engines.assembly.assemble`)."""
-    KIND.check_memory(config)
-    return assemble(
-        config, parts(config, fast_modulation_method), store, progress, calibrated, options
-    )
-
-
-KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: "push-pull", build)
+KIND = EngineKind(NAME, estimate_memory_bytes, lambda config: "push-pull", parts)
+#: The reference engine's loop of a configuration (`EngineKind.build`;
+#: ``fast_modulation_method=True`` chooses HCIPy's shifted-pyramid modulation).
+build = KIND.build

@@ -1,6 +1,8 @@
-"""The modulated pyramid wavefront sensor: where its faces put the pupil images, the optics that
-make its detector frame (`PyramidOptics`) and the estimator that turns a frame into slopes
-(`PyramidEstimator`), HCIPy's WavefrontSensorOptics / WavefrontSensorEstimator split.
+"""The modulated pyramid wavefront sensor: where its faces put the pupil images
+(`PyramidGeometry`), the optics that make its detector frame (`PyramidOptics`, of
+`PyramidParameters`) and the estimator that turns a frame into slopes (`PyramidEstimator`),
+HCIPy's WavefrontSensorOptics / WavefrontSensorEstimator split, and the two as the loop reads them
+(`PyramidSensor`).
 
 Faces: a ``pyramid_faces``-sided pyramid (4, as the paper simulates, or 3, the PSI-Red design's own
 sensor, paper section 2.3) puts one pupil image per face where
@@ -9,9 +11,10 @@ four on a square of side ``pupil_separation_px``, three on an equilateral triang
 centred by their bounding box. Faces are numbered counter-clockwise from +x: A, B, C, D in the
 (+,+), (-,+), (-,-), (+,-) quadrants; top, bottom left, bottom right for three.
 
-Reference optics from stock HCIPy: `hcipy.PyramidWavefrontSensorOptics` behind
-`hcipy.ModulatedPyramidWavefrontSensorOptics` with its default method (a tilted input for each of
-the modulation positions), the modulation radius given in lambda/D at the WFS wavelength; the
+Reference optics from HCIPy's public pieces: `hcipy.PyramidWavefrontSensorOptics`'s focal grid,
+spatial filter and propagators, modulated as `hcipy.ModulatedPyramidWavefrontSensorOptics`
+modulates (by default a tilted input for each of the modulation positions), the modulation radius
+given in lambda/D at the WFS wavelength; the 4-sided frames are stock HCIPy's bit for bit, and the
 3-sided pyramid is the same optics with its own surface (`pyramid_surface`). The pupil images,
 ``pupil_px`` across, fall on an output grid of the same pixel size as the pupil grid; with
 ``optics_oversampling`` = b the pupil grid has b samples per detector pixel across, and the output

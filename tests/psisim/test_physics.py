@@ -1,6 +1,5 @@
 """psisim components against physics: turbulence statistics, the vortex null, pyramid linearity."""
 
-import dataclasses
 from types import SimpleNamespace
 
 import hcipy
@@ -9,21 +8,21 @@ import pytest
 from scipy.special import j0
 
 from psidesign.budget import turbulence
-from psisim.config import SimulationConfig
 from psisim.disturbances.atmosphere import Atmosphere, Turbulence
 from psisim.optics.pupil_modes import PupilModes
 from psisim.optics.science_camera import ScienceCamera
-from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidOptics
+from psisim.wavefront_sensing.detector import DetectorReadout
+from psisim.wavefront_sensing.pyramid import (
+    PyramidEstimator,
+    PyramidGeometry,
+    PyramidOptics,
+    PyramidParameters,
+)
 
 R0, L0 = 0.2, 80.0
+
+
 #: The WFS detector fields of a configuration at their defaults: photon noise only.
-PHOTON_ONLY_DETECTOR = {
-    field.name: field.default
-    for field in dataclasses.fields(SimulationConfig)
-    if field.name.startswith("wfs_") and field.default is not dataclasses.MISSING
-}
-
-
 def _screens(tip_tilt_removed: bool, samples: int = 40):
     grid = hcipy.make_pupil_grid(64, 6.4)
     weights = np.asarray(hcipy.make_circular_aperture(6.4)(grid), dtype=float)
@@ -97,22 +96,12 @@ def _flat_wavefront(aperture):
 
 @pytest.mark.parametrize("oversampling", [1, 2])
 def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
-    config = SimpleNamespace(
-        diameter=1.0,
-        pupil_px=32,
-        pupil_separation_px=48,
-        wfs_wavelength=1.65e-6,
-        modulation_radius_lambda_d=5,
-        modulation_steps=12,
-        photons_per_frame=1e9,
-        pyramid_faces=4,
-        optics_oversampling=oversampling,
-        optics_px=32 * oversampling,
-        **PHOTON_ONLY_DETECTOR,
-    )
+    geometry = PyramidGeometry(faces=4, pupil_px=32, separation_px=48)
+    parameters = PyramidParameters(geometry, 1.0, 1.65e-6, 5, 12, 32 * oversampling, oversampling)
     grid = hcipy.make_pupil_grid(32 * oversampling, 1.0)
     aperture = hcipy.make_circular_aperture(1.0)(grid)
-    wfs, estimator = PyramidOptics.of(config, grid), PyramidEstimator.of(config)
+    wfs = PyramidOptics(parameters, grid)
+    estimator = PyramidEstimator(geometry, 1e9, DetectorReadout())
 
     def slopes(amplitude):
         mode = amplitude * np.sin(2 * np.pi * 3 * grid.x) * np.cos(2 * np.pi * 2 * grid.y)
@@ -121,7 +110,7 @@ def test_the_pyramid_is_linear_for_small_aberrations(oversampling):
         return estimator.raw_slopes(wfs.image(wavefront))
 
     flat = slopes(0.0)
-    assert flat.size == 2 * np.count_nonzero(estimator._valid_subapertures())  # detector pixels
+    assert flat.size == 2 * estimator.subapertures.shape[1]  # x and y of each valid pixel
     assert np.sum(wfs.image(_flat_wavefront(aperture))) == pytest.approx(1.0, abs=0.02)
     small, double, negative = (slopes(a) - flat for a in (5e-9, 10e-9, -5e-9))
     scale = np.max(np.abs(small))

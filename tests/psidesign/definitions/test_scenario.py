@@ -7,7 +7,12 @@ import pytest
 from psidesign.definitions.scenario import load_scenario, scenario_for
 from psidesign.definitions.system import load_system
 from psidesign.errors import DesignError
-from psisim.disturbances.aberrations import Aberrations, power_law_screen, segment_pistons
+from psisim.disturbances.aberrations import (
+    Aberrations,
+    StaticErrors,
+    power_law_screen,
+    segment_pistons,
+)
 
 LAYERS = """
 name = "two-layer"
@@ -89,13 +94,10 @@ def test_power_law_screen_slope_and_peak_to_valley():
 
     assert structure(8) / structure(2) == pytest.approx(4, rel=0.3)
 
-    class Config:
-        segment_piston_rms, phase_peak_to_valley, phase_psd_exponent = 0.0, 300e-9, -2.0
-        phase_refresh = 0.5
-
+    errors = StaticErrors(phase_peak_to_valley=300e-9, phase_psd_exponent=-2.0, phase_refresh=0.5)
     grid_shape = type("Grid", (), {"shape": (32, 32), "size": 1024})()
     aperture = np.ones(1024)
-    aberrations = Aberrations(Config, grid_shape, aperture, None, np.random.default_rng(3))
+    aberrations = Aberrations(errors, grid_shape, aperture, None, np.random.default_rng(3))
     first = aberrations.wavefront(0.001)
     assert np.ptp(first) == pytest.approx(300e-9)
     assert np.array_equal(aberrations.wavefront(0.4), first)  # not yet refreshed

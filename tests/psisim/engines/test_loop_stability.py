@@ -1,7 +1,8 @@
 """The closed loop at the paper's PSI-Red sampling (1.3 WFS pixels per actuator), scaled to 40
-actuators: with the optics sampled at the detector's pixels it diverges (the README's known
-problem); with the optics sampled twice as finely and the pyramid's images binned onto the same
-detector, it holds its residual. And Keck II's loop with the 3-sided pyramid against the 4-sided."""
+actuators: with the optics sampled at the detector's pixels it diverges (docs/validation.md,
+"Optics sampling"); with the optics sampled twice as finely and the pyramid's images binned onto
+the same detector, it holds its residual. And Keck II's loop with the 3-sided pyramid against the
+4-sided."""
 
 import numpy as np
 import pytest

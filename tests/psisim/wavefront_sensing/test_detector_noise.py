@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from test_psisim_physics import PHOTON_ONLY_DETECTOR
 
 from psidesign.definitions.scenario import load_scenario
 from psidesign.definitions.system import load_system
@@ -236,8 +235,8 @@ def test_budget_noise_photons_match_the_simulated_detector():
     rng = np.random.default_rng(11)
     slopes = np.array([estimator.raw_slopes(image, rng) for _ in range(60)])
     variance = float(np.mean(np.var(slopes, axis=0)))
-    photon_only = dataclasses.replace(config, **PHOTON_ONLY_DETECTOR)
-    ideal = PyramidEstimator.of(photon_only)
+    # The same sensor with a photon-counting detector (DetectorReadout's defaults).
+    ideal = PyramidEstimator(estimator.geometry, config.photons_per_frame, DetectorReadout())
     ideal_slopes = np.array([ideal.raw_slopes(image, rng) for _ in range(60)])
     assert variance == pytest.approx(1 / effective, rel=0.05)
     assert float(np.mean(np.var(ideal_slopes, axis=0))) == pytest.approx(
