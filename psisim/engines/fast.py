@@ -34,6 +34,8 @@ from psisim.engines.assembly import EngineKind, Parts, PushPull, pupil_of
 from psisim.optics.deformable_mirror import InfluenceMirror, make_deformable_mirror
 from psisim.optics.fast_science_camera import FastScienceCamera
 from psisim.optics.pupil_field import PupilField
+from psisim.optics.pupils import lyot_stop
+from psisim.optics.science_camera import ScienceOptics
 from psisim.wavefront_sensing.fast_pyramid import FastPyramid
 from psisim.wavefront_sensing.pyramid import PyramidEstimator
 
@@ -180,7 +182,9 @@ def parts(config: SimulationConfig, backend: Backend | None = None) -> Parts:
         mirror=mirror,
         optics=pyramid,
         estimator=estimator,
-        camera=FastScienceCamera(config, grid, aperture, backend, field),
+        camera=FastScienceCamera(
+            ScienceOptics.of(config), grid, aperture, lyot_stop(config, grid), backend, field
+        ),
         atmosphere=CachedSplineAtmosphere,
         calibrator=calibrator,
         inverse=tikhonov_inverse,

@@ -55,7 +55,7 @@ def parts(config: SimulationConfig, fast_modulation_method: bool = False) -> Par
         mirror=mirror,
         optics=PyramidOptics.of(config, grid, aperture, method),
         estimator=PyramidEstimator.of(config),
-        camera=ScienceCamera(config, grid, aperture),
+        camera=ScienceCamera.of(config, grid, aperture),
         atmosphere=Atmosphere,
         calibrator=lambda frames, estimator: PushPull(
             frames, estimator.raw_slopes, mirror.actuator_count, probe

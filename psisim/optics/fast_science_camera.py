@@ -68,12 +68,12 @@ class FastVortex:
 class FastScienceCamera(ScienceCamera):
     """PSF and coronagraphic images with FFT propagation (HCIPy's vortex in between)."""
 
-    def __init__(self, config, pupil_grid, aperture, backend: Backend, field: PupilField):
-        super().__init__(config, pupil_grid, aperture)
+    def __init__(
+        self, optics, pupil_grid, aperture, lyot_stop, backend: Backend, field: PupilField
+    ):
+        super().__init__(optics, pupil_grid, aperture, lyot_stop)
         self.backend, self.field = backend, field
-        self.to_image = FraunhoferFFT(
-            pupil_grid, self.focal_grid, config.science_wavelength, backend
-        )
+        self.to_image = FraunhoferFFT(pupil_grid, self.focal_grid, optics.wavelength, backend)
         self._lyot = backend.xp.asarray(
             np.asarray(self.lyot_stop.apodization).reshape(pupil_grid.shape), np.complex64
         )
@@ -92,7 +92,7 @@ class FastScienceCamera(ScienceCamera):
         """The science-wavelength pupil field, computed once for the PSF and the coronagraph."""
         if self._science_opd is not opd:
             self._science_opd = opd
-            self._science_cache = self.field.fields(opd[None], self.config.science_wavelength)[0]
+            self._science_cache = self.field.fields(opd[None], self.optics.wavelength)[0]
         return self._science_cache
 
     def psf_of_field(self, field) -> np.ndarray:

@@ -28,7 +28,7 @@ import numpy as np
 from psidesign.thermal.background import channel_light
 from psisim.config import require_for_detector_noise
 from psisim.optics import pupils
-from psisim.optics.science_camera import unaberrated_peak
+from psisim.optics.science_camera import ScienceOptics, unaberrated_peak
 
 #: The science camera's random stream: a child of the run's seed far from the engine's streams.
 SCIENCE_NOISE_STREAM = 1000
@@ -97,7 +97,7 @@ def science_noise(system, scenario, config) -> ScienceNoise | None:
     aperture = pupils.telescope_aperture(config, grid)
     detected = science.throughput * detector.quantum_efficiency
     pixel_arcsec = science_pixel_arcsec(config)
-    peak = unaberrated_peak(config, grid, aperture)
+    peak = unaberrated_peak(ScienceOptics.of(config), grid, aperture)
     return ScienceNoise(
         star_peak_electrons=light.star
         * area_share(config, grid, aperture)

@@ -1,7 +1,5 @@
 """psisim components against physics: turbulence statistics, the vortex null, pyramid linearity."""
 
-from types import SimpleNamespace
-
 import hcipy
 import numpy as np
 import pytest
@@ -10,7 +8,7 @@ from scipy.special import j0
 from psidesign.budget import turbulence
 from psisim.disturbances.atmosphere import Atmosphere, Turbulence
 from psisim.optics.pupil_modes import PupilModes
-from psisim.optics.science_camera import ScienceCamera
+from psisim.optics.science_camera import ScienceCamera, ScienceOptics
 from psisim.wavefront_sensing.detector import DetectorReadout
 from psisim.wavefront_sensing.pyramid import (
     PyramidEstimator,
@@ -70,10 +68,8 @@ def _camera(lyot_fraction=0.9):
     grid = hcipy.make_pupil_grid(96, 1.0)
     aperture = hcipy.evaluate_supersampled(hcipy.make_circular_aperture(1.0), grid, 4)
     stop = hcipy.evaluate_supersampled(hcipy.make_circular_aperture(lyot_fraction), grid, 4)
-    config = SimpleNamespace(
-        science_wavelength=2.2e-6, diameter=1.0, focal_sampling=2, focal_field_lambda_d=16
-    )
-    return grid, aperture, ScienceCamera(config, grid, aperture, lyot_stop=stop)
+    optics = ScienceOptics(wavelength=2.2e-6, diameter=1.0, focal_sampling=2, field_lambda_d=16)
+    return grid, aperture, ScienceCamera(optics, grid, aperture, lyot_stop=stop)
 
 
 def test_a_perfect_charge_2_vortex_nulls_an_unobstructed_pupil():

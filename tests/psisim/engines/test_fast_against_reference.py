@@ -344,7 +344,7 @@ def test_a_fast_pyramid_runs_with_the_reference_science_camera(store):
     config = _config(SMALL)
     own = fast.build(config, store, options=LoopOptions(photon_noise=False))
     parts = fast.parts(config)
-    parts.camera = ScienceCamera(config, parts.grid, parts.aperture)
+    parts.camera = ScienceCamera.of(config, parts.grid, parts.aperture)
     mixed = assemble(config, parts, store, options=LoopOptions(photon_noise=False))
     assert mixed.calibration.reused  # the same fast calibration
     strehl = np.array([[loop.step()["strehl"] for loop in (own, mixed)] for _ in range(20)])
