@@ -4,6 +4,7 @@ other (a closed loop's round-off follows its processor's FFT and BLAS paths)."""
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -64,6 +65,12 @@ def fingerprint(folder: Path) -> dict:
     }
 
 
+#: Thread counts a Dask LocalCluster sets to 1 in its parent's environment (its nanny's
+#: pre-spawn environment leaks there): a run started from a process that started a cluster
+#: before would use one BLAS thread, and round differently. The runs here get the defaults.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
 def run_case(name: str, root: Path, store: Path) -> Path:
     system, overrides, duration = CASES[name]
     folder = root / name
@@ -71,7 +78,8 @@ def run_case(name: str, root: Path, store: Path) -> Path:
     command += ["--out", str(folder), "--calibration-dir", str(store)]
     for override in overrides:
         command += ["--set", override]
-    subprocess.run(command, check=True, capture_output=True, timeout=600)
+    environment = {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES}
+    subprocess.run(command, check=True, capture_output=True, timeout=600, env=environment)
     return folder
 
 
