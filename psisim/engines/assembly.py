@@ -35,6 +35,17 @@ from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidSensor
 STREAMS = ("pyramid noise", "aberrations", "vibrations", "centroid noise")
 
 
+def store_key(name: str, config: SimulationConfig, method: str) -> str:
+    """The key of a calibration in a `CalibrationStore`: the engine's (or its variant's) name and
+    `SimulationConfig.calibration_key` with the way the interaction matrix is measured."""
+    return f"{name}-{dataclasses.replace(config, interaction=method).calibration_key}"
+
+
+def actuator_batches(count: int, size: int) -> list[np.ndarray]:
+    """The actuators' indices measured together, ``size`` at a time."""
+    return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+
+
 def random_streams(seed: int, layers: int) -> tuple[list, dict]:
     """The seed's streams: one per turbulent layer, then each of `STREAMS` by name."""
     seeds = np.random.SeedSequence(seed).spawn(layers + len(STREAMS))
@@ -75,13 +86,9 @@ class EngineKind:
         self.check_memory(config)
         return assemble(config, self.parts(config, **choices), store, progress, calibrated, options)
 
-    def calibration_key(self, config: SimulationConfig) -> str:
-        """`SimulationConfig.calibration_key` with this engine's way of measuring."""
-        return dataclasses.replace(config, interaction=self.interaction(config)).calibration_key
-
     def store_key(self, config: SimulationConfig) -> str:
-        """The key of ``config``'s calibration products in a `CalibrationStore`."""
-        return f"{self.name}-{self.calibration_key(config)}"
+        """The key of ``config``'s calibration products in a `CalibrationStore` (`store_key`)."""
+        return store_key(self.name, config, self.interaction(config))
 
     def check_memory(self, config: SimulationConfig) -> None:
         """Refuse a configuration whose estimated memory exceeds what this machine has."""
@@ -121,8 +128,7 @@ class PushPull:
 
     def batches(self) -> list[np.ndarray]:
         """Actuator indices measured together, ``batch`` at a time."""
-        count, size = self.actuators, self.batch
-        return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+        return actuator_batches(self.actuators, self.batch)
 
     def columns(self, indices: np.ndarray) -> np.ndarray:
         """Columns (slopes, len(indices)) of actuators ``indices``."""
@@ -236,9 +242,7 @@ def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
         return estimator.raw_slopes(frames(np.zeros((1, mirror.actuator_count)))[0])
 
     calibrator = calibrator_of(parts)
-    key = (
-        f"{parts.name}-{dataclasses.replace(config, interaction=calibrator.method).calibration_key}"
-    )
+    key = store_key(parts.name, config, calibrator.method)
     if calibrated:
         matrix, estimator.reference_slopes, reused = calibrate(
             calibrator.columns,

@@ -30,7 +30,7 @@ from psisim.control.calibration import tikhonov_inverse
 from psisim.control.reconstructor import loop_reconstructor
 from psisim.control.symmetry import MirrorSymmetry
 from psisim.disturbances.atmosphere import CachedSplineAtmosphere
-from psisim.engines.assembly import EngineKind, Parts, PushPull, pupil_of
+from psisim.engines.assembly import EngineKind, Parts, PushPull, actuator_batches, pupil_of
 from psisim.optics.deformable_mirror import InfluenceMirror, make_deformable_mirror
 from psisim.optics.fast_science_camera import FastScienceCamera
 from psisim.optics.pupil_field import PupilField
@@ -117,8 +117,7 @@ class JacobianCalibration:
         """The actuators' batches: by the symmetry's orbits when the system has one."""
         self._prepare()
         if self.symmetry is None:
-            count, size = self.mirror.actuator_count, self.batch
-            return [np.arange(start, min(start + size, count)) for start in range(0, count, size)]
+            return actuator_batches(self.mirror.actuator_count, self.batch)
         return self.symmetry.batches(self.batch)
 
     def columns(self, indices: np.ndarray, mirrored: bool = True) -> np.ndarray:

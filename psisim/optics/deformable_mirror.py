@@ -46,7 +46,7 @@ class InfluenceMirror:
         #: The influence functions, (pixels, actuators), float64.
         self.influence = mirror.influence_functions.transformation_matrix.tocsr()
         #: The influence functions in ``dtype``, what the surfaces are computed with.
-        self.matrix = self.influence.astype(dtype)
+        self.matrix = self.influence.astype(dtype, copy=False)  # float64: the same matrix
         self.dtype = dtype
 
     @property

@@ -603,26 +603,26 @@ def plan_run(
     from psisim.engines.assembly import engine_kind
 
     run, command = Run(folder), command or command_line()
-    kept = run.record if reuse and not resume else None
-    if kept is not None:
-        if kept.get("config_hash") != config.config_hash:
+    record = run.record
+    if reuse and not resume and record is not None:
+        if record.get("config_hash") != config.config_hash:
             raise DesignError(
                 f"--reuse: {run.folder} holds a run of another configuration; remove it to start "
                 "afresh"
             )
-        if kept["status"] == "complete":
-            return RunPlan(run, None, kept["engine"], kept=True)
+        if record["status"] == "complete":
+            return RunPlan(run, None, record["engine"], kept=True)
         resume = True  # the same configuration, interrupted: go on with it
     if resume:
-        layout = run.record.get("checkpoint_layout", 1) if run.record else 1
+        layout = record.get("checkpoint_layout", 1) if record is not None else 1
         if layout > CHECKPOINT_VERSION:
             raise DesignError(
                 f"--resume: {run.folder} was checkpointed in layout version {layout}, newer than "
                 f"this psisim's ({CHECKPOINT_VERSION}); resume it with the psisim that wrote it"
             )
-        config = run.prepare(None, engine, command, resume=True)
-        plan_segments = _segmenting(config, run.record, segments, burn_in, resumed=True)
-        return RunPlan(run, config, run.record["engine"], resumed=True, segments=plan_segments)
+        config = run.prepare(None, engine, command, resume=True)  # refuses a missing record
+        plan_segments = _segmenting(config, record, segments, burn_in, resumed=True)
+        return RunPlan(run, config, record["engine"], resumed=True, segments=plan_segments)
     kind = engine_kind(engine)
     kind.check_memory(config)  # before anything is written or built
     plan_segments = _segmenting(config, {}, segments, burn_in, resumed=False)
