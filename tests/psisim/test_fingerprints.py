@@ -96,7 +96,9 @@ def test_a_fixed_seed_run_is_what_it_was(name, recorded, tmp_path):
     assert set(made["hashes"]) == set(kept["hashes"])  # the same columns and images
     if this_processor() == recorded["recorded_on"]:
         assert made["hashes"] == kept["hashes"]  # bit for bit
-    else:  # another processor's round-off: the same loop within it
+    else:  # another processor's round-off: the same loop within it. Measured with one BLAS
+        # thread instead of two (another rounding of the same loop): keck2's wfe_nm 2.2e-4 at most
+        # over its 100 steps, strehl 3.1e-5; psi-red-small 4e-12 and 0. The 1% is 45x that.
         assert np.allclose(made["wfe_nm"], kept["wfe_nm"], rtol=1e-2)
         assert np.allclose(made["strehl"], kept["strehl"], rtol=1e-2, atol=1e-3)
 

@@ -340,7 +340,9 @@ def test_our_pyramid_optics_are_stock_hcipys_bit_for_bit(keck_pyramids, method):
 def test_a_fast_pyramid_runs_with_the_reference_science_camera(store):
     """Engines are builders of parts: the fast engine's pyramid with the stock-HCIPy science
     camera closes the same loop, and its Strehl is the fast camera's to 1e-3 (complex64 against
-    complex128 of the same residual)."""
+    complex128 of the same residual). Measured over seeds 1-8: the rise over 20 noiseless steps
+    0.54-0.77 (asserted > 0.3), the two cameras 1.9-3.4e-7 apart; the camera does not feed back
+    into the loop, so that difference is round-off of one image, not a chaotic one."""
     config = _config(SMALL)
     own = fast.build(config, store, options=LoopOptions(photon_noise=False))
     parts = fast.parts(config)

@@ -447,7 +447,9 @@ def test_a_checkpoint_written_before_the_loop_of_components_resumes(tmp_path):
     """``tests/data/checkpoint-v1``: a small Keck II (fast engine, seed 3) interrupted after 21
     of its 50 steps by the engines before issue 28's `Loop`, kept as that code wrote it. It
     resumes, and its last 29 steps are those of the same run made now without a stop (bit for bit
-    on the processor that wrote it, an AMD EPYC; round-off elsewhere, hence the tolerance)."""
+    on the processor that wrote it, an AMD EPYC; round-off elsewhere, hence the tolerance: resumed
+    and made with one BLAS thread, another rounding, they still agree exactly here, 0 against the
+    1e-3 allowed)."""
     from psisim.config import config_from_dict
     from psisim.products.run import read_checkpoint, simulate
 
