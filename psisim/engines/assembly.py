@@ -26,6 +26,7 @@ from psisim.engines.loop import Calibration, Loop, LoopOptions
 from psisim.optics import pupils
 from psisim.optics.deformable_mirror import InfluenceMirror
 from psisim.optics.pupil_modes import RAD_TO_MAS, PupilModes
+from psisim.optics.residual_subspaces import ResidualSubspaces
 from psisim.optics.tip_tilt_mirror import TipTiltMirror
 from psisim.wavefront_sensing.centroid import CentroidSensor
 from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidSensor
@@ -291,9 +292,9 @@ def _tip_tilt_loop(config, parts: Parts, streams: dict, sensors: dict, noise: di
     return mirror, controller
 
 
-def _disturbances(config, parts: Parts, layer_seeds, streams: dict, options: LoopOptions):
+def _disturbances(config, parts: Parts, layer_seeds, streams, options: LoopOptions, segments):
     """The turbulence, the non-atmospheric errors (and a static wavefront the options add)."""
-    segments = pupils.segment_matrix(config, parts.grid) if config.segment_piston_rms > 0 else None
+    segments = segments if config.segment_piston_rms > 0 else None
     aberrations_rng = np.random.default_rng(streams["aberrations"])
     disturbances = {
         "atmosphere": parts.atmosphere(Turbulence.of(config), parts.grid, layer_seeds, parts.modes),
@@ -341,7 +342,8 @@ def assemble(
     if config.tip_tilt_gain > 0:
         tip_tilt_mirror, controller = _tip_tilt_loop(config, parts, streams, sensors, noise)
         controllers.append(controller)
-    disturbances = _disturbances(config, parts, layer_seeds, streams, options)
+    segments = pupils.segment_matrix(config, parts.grid)
+    disturbances = _disturbances(config, parts, layer_seeds, streams, options, segments)
     vibrations = Vibrations.of(config, np.random.default_rng(streams["vibrations"]))
     return Loop(
         frame_rate=config.frame_rate,
@@ -358,4 +360,5 @@ def assemble(
         tip_tilt_mirror=tip_tilt_mirror,
         stepping=parts.stepping,
         options=options,
+        subspaces=ResidualSubspaces.of(config, parts.grid, parts.aperture, parts.modes, segments),
     )

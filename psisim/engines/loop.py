@@ -122,6 +122,9 @@ class Loop:
     stepping : callable
         The context the steps run in (the fast engine's: one BLAS thread).
     options : LoopOptions
+    subspaces : psisim.optics.residual_subspaces.ResidualSubspaces, optional
+        Where the residual lives (its RMS by subspace and region), added to each step's
+        telemetry.
     """
 
     def __init__(
@@ -141,12 +144,14 @@ class Loop:
         tip_tilt_mirror=None,
         stepping: Callable = nullcontext,
         options: LoopOptions | None = None,
+        subspaces=None,
     ):
         self.frame_rate, self.modes = frame_rate, modes
         self.disturbances, self.image_motion = disturbances, image_motion
         self.sensors, self.controllers, self.camera = sensors, controllers, camera
         self.deformable_mirror, self.tip_tilt_mirror = deformable_mirror, tip_tilt_mirror
         self.calibration, self.options = calibration, options or LoopOptions()
+        self.subspaces = subspaces
         self._noise = dict(noise)
         self._stepping = stepping
         self._substeps = substeps
@@ -197,7 +202,8 @@ class Loop:
             loop.advance()
 
     def step(self, timer=_untimed) -> dict:
-        """One loop step; returns the telemetry and the science images of the frame."""
+        """One loop step; returns the telemetry and the science images of the frame, its
+        residual wavefront [m] and the DM's strokes [m]."""
         self.step_index += 1
         now = self.step_index / self.frame_rate
         with timer("atmosphere"):
@@ -224,9 +230,11 @@ class Loop:
         with timer("coronagraph"):
             coronagraphic = self.camera.coronagraphic(opd)
         wfe = self.modes.rms(opd)
+        where = self.subspaces.columns_of(opd) if self.subspaces is not None else {}
+        strokes = self.controllers[0].commands  # the DM's, acting during this frame
         for controller in self.controllers:
             controller.advance()
-        return {
+        return where | {
             "time_s": now,
             "strehl": float(np.max(psf)),
             "wfe_nm": wfe * 1e9,
@@ -236,6 +244,8 @@ class Loop:
             "slopes": slopes,
             "psf": psf,
             "coronagraph": coronagraphic,
+            "residual": opd,
+            "strokes": strokes,
         }
 
     def skip_to(self, step_index: int) -> None:

@@ -9,6 +9,8 @@ influence functions HCIPy returns).
 
 from __future__ import annotations
 
+import math
+
 import hcipy
 import numpy as np
 import scipy.sparse
@@ -75,3 +77,27 @@ class StockMirror(InfluenceMirror):
 
     def surfaces(self, actuators):
         return np.array([self.surface(a) for a in actuators])
+
+
+def actuator_cells(influence, grid, actuators_across: int, diameter: float) -> np.ndarray:
+    """Each actuator's cell on the actuators_across x actuators_across DM grid (row-major index),
+    from the pixel where its influence function peaks (its centre, on the grid or near it)."""
+    influence = scipy.sparse.csc_matrix(influence)
+    peaks = np.asarray(abs(influence).argmax(axis=0)).ravel()
+    pitch = diameter / actuators_across
+    rows, columns = (
+        np.clip(
+            np.rint(np.asarray(c)[peaks] / pitch + (actuators_across - 1) / 2),
+            0,
+            actuators_across - 1,
+        ).astype(int)
+        for c in (grid.y, grid.x)
+    )
+    return rows * actuators_across + columns
+
+
+def actuator_map(values: np.ndarray, cells: np.ndarray, actuators_across: int) -> np.ndarray:
+    """Actuator ``values`` on the DM's square grid, NaN where no actuator is kept."""
+    image = np.full(actuators_across**2, math.nan)
+    image[cells] = values
+    return image.reshape(actuators_across, actuators_across)

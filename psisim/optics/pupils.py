@@ -80,3 +80,49 @@ def tip_tilt_basis(grid, aperture) -> np.ndarray:
             mode = mode - np.sum(weights * mode * previous) * previous
         basis.append(mode / np.sqrt(np.sum(weights * mode * mode)))
     return np.array(basis)
+
+
+def _spider_arms(config) -> np.ndarray:
+    """The directions of the telescope's spider arms from the pupil's centre [rad], ascending."""
+    telescope = _KECK if config.aperture == "keck" else _TMT
+    angles = [a + turn for a in telescope["angles"] for turn in (0, 180)]
+    return np.sort(np.radians(np.mod(angles, 360)))
+
+
+def pupil_fragments(config, grid, aperture) -> scipy.sparse.csc_matrix:
+    """The pupil's fragments between the spider arms (the angular sectors from each arm to the
+    next; six for TMT and for Keck), their transmission as a sparse (pixels x fragments) matrix.
+    For TMT they are the six islands its 0.22 m spiders cut (the aperture's connected regions,
+    measured the same); Keck's 2.6 cm spiders cut its pupil only below a pixel."""
+    arms = _spider_arms(config)
+    angle = np.mod(np.arctan2(grid.y, grid.x), 2 * np.pi)
+    sector = np.searchsorted(arms, angle) % len(arms)  # before the first arm: the last sector
+    transmission = np.asarray(aperture, float)
+    inside = np.flatnonzero(transmission > 0)
+    return scipy.sparse.csc_matrix(
+        (transmission[inside], (inside, sector[inside])), shape=(grid.size, len(arms))
+    )
+
+
+def outer_ring(grid, aperture, width: float, bins: int = 720) -> np.ndarray:
+    """The aperture's pixels within ``width`` [m] of its outer edge along their direction from
+    the centre (whatever the outline: Keck's hexagon, TMT's near-circle), as a bool array."""
+    radius = np.hypot(grid.x, grid.y)
+    direction = np.floor(np.mod(np.arctan2(grid.y, grid.x), 2 * np.pi) / (2 * np.pi) * bins)
+    direction = direction.astype(int) % bins
+    inside = np.asarray(aperture) > 0
+    outermost = np.zeros(bins)
+    np.maximum.at(outermost, direction[inside], radius[inside])
+    return inside & (radius > outermost[direction] - width)
+
+
+def spider_shadows(config, grid, aperture, width: float) -> np.ndarray:
+    """The aperture's pixels within ``width`` [m] of a spider arm's centre line, as a bool
+    array."""
+    inside = np.asarray(aperture) > 0
+    near = np.zeros(grid.size, bool)
+    for arm in _spider_arms(config):
+        along = grid.x * np.cos(arm) + grid.y * np.sin(arm)
+        across = np.abs(-grid.x * np.sin(arm) + grid.y * np.cos(arm))
+        near |= (along > 0) & (across < width)
+    return inside & near

@@ -32,6 +32,7 @@ import numpy as np
 from astropy.table import Table
 
 from psidesign.errors import DesignError
+from psisim.optics import residual_subspaces
 
 #: The paper's statements the results are set beside (quoted from its text, section given).
 #: Section 3.2: "the total estimated wavefront error of 230 nm ... for bright NGS targets at Keck II
@@ -61,8 +62,8 @@ RECORD, TELEMETRY, CONTRAST, COMPARISONS = (
 
 
 def per_second_telemetry(run_folder) -> Table:
-    """The run's telemetry as means over each second (time_s is the second's end), with the
-    run's mean Strehl and WFE in its metadata."""
+    """The run's telemetry as means over each second (time_s is the second's end; the residual's
+    subspaces as RMS over it), with the run's mean Strehl and WFE in its metadata."""
     from psisim.products.run import means_of_telemetry, read_telemetry
 
     table = read_telemetry(run_folder)
@@ -77,6 +78,12 @@ def per_second_telemetry(run_folder) -> Table:
             "wfe_nm": [float(np.mean(table["wfe_nm"][g])) for g in groups],
         }
     )
+    # Where the residual lives, as each second's RMS (runs made before it have none).
+    for column in residual_subspaces.COLUMNS:
+        if column in table.colnames:
+            values = np.asarray(table[column], float)
+            summary[column] = [float(np.sqrt(np.mean(values[g] ** 2))) for g in groups]
+            summary[column].unit = "nm"
     summary["time_s"].unit, summary["wfe_nm"].unit = "s", "nm"
     summary.meta.update(table.meta)
     summary.meta.update(means_of_telemetry(table), steps=len(table))

@@ -9,7 +9,11 @@ The folder holds
   `psisim.config.recorded_definition`);
 - ``telemetry.ecsv``: one row per step (``time_s``, ``strehl`` at the science wavelength,
   ``wfe_nm`` residual RMS in the pupil, ``slopes_rms``, ``tip_mas`` and ``tilt_mas`` the residual
-  tip and tilt on the sky);
+  tip and tilt on the sky, and where the residual lives: its RMS in the subspaces and regions of
+  `psisim.optics.residual_subspaces.COLUMNS`, the petal modes' ``petal_nm`` among them);
+- ``residual_maps.fits``: the residual's temporal RMS about its mean at each pupil pixel
+  (primary) and its temporal mean (``MEAN``), and each DM actuator's RMS and peak stroke
+  (``STROKE_RMS``, ``STROKE_PEAK``) on the DM's square grid, all in nm;
 - ``psf.fits`` and ``coronagraph.fits``: one plane per simulated second (the sum of that second's
   frames; a last, shorter plane when the duration is not a whole number of seconds), in units of
   the peak of the unaberrated PSF per frame, with the unaberrated PSF in an extension;
@@ -52,10 +56,20 @@ import psidesign
 from psidesign.errors import DesignError
 from psidesign.files import writable_folder, write_atomically
 from psisim.config import SimulationConfig, config_from_dict
+from psisim.optics import residual_subspaces
+from psisim.optics.deformable_mirror import actuator_cells, actuator_map
 from psisim.products.report_section import write_report_section
 
 RUN_FILE, CHECKPOINT_FILE = "run.json", "checkpoint.pkl"
-TELEMETRY_COLUMNS = ("time_s", "strehl", "wfe_nm", "slopes_rms", "tip_mas", "tilt_mas")
+TELEMETRY_COLUMNS = (
+    "time_s",
+    "strehl",
+    "wfe_nm",
+    "slopes_rms",
+    "tip_mas",
+    "tilt_mas",
+    *residual_subspaces.COLUMNS,
+)
 
 
 @contextlib.contextmanager
@@ -125,18 +139,26 @@ class Accumulator:
         self._coronagraph = np.zeros(shape)
         self._steps = 0
         self.last = None  # the last frame's images and slopes
+        self.maps = None  # ResidualMaps of the steps it saw, from the first frame with them
 
     def __setstate__(self, state: dict) -> None:
         """Unpickled (a checkpoint, a kept segment): a telemetry column added since it was
-        written has its rows unknown (NaN)."""
+        written has its rows unknown (NaN), and the maps cover the steps from the resumption."""
         self.__dict__.update(state)
+        self.__dict__.setdefault("maps", None)
         rows = len(self.telemetry["time_s"])
         for column in TELEMETRY_COLUMNS:
             self.telemetry.setdefault(column, [math.nan] * rows)
 
     def add(self, frame: dict) -> None:
         for column in TELEMETRY_COLUMNS:
-            self.telemetry[column].append(frame[column])
+            self.telemetry[column].append(frame.get(column, math.nan))
+        if "residual" in frame:
+            if self.maps is None:
+                self.maps = residual_subspaces.ResidualMaps(
+                    np.size(frame["residual"]), np.size(frame["strokes"])
+                )
+            self.maps.add(frame["residual"], frame["strokes"])
         self.last = {key: frame[key] for key in ("time_s", "psf", "coronagraph", "slopes")}
         self._psf += np.asarray(frame["psf"]).reshape(self._psf.shape)
         self._coronagraph += np.asarray(frame["coronagraph"]).reshape(self._psf.shape)
@@ -233,6 +255,44 @@ def _write_snapshot(path: Path, last: dict, config, camera, slope_maps) -> None:
                 name="PSF",
             ),
             fits.ImageHDU(slope_maps(last["slopes"]), slopes_header, name="SLOPES"),
+        ]
+    )
+    write_atomically(path, lambda tmp: hdus.writeto(tmp, output_verify="exception", overwrite=True))
+
+
+def _write_maps(path: Path, maps, loop, config) -> None:
+    """The residual's and the DM's maps of the run (`ResidualMaps`), in nm."""
+    grid = loop.subspaces.grid
+    pupil = tuple(grid.shape)
+    across = config.actuators_across
+    cells = actuator_cells(loop.deformable_mirror.influence, grid, across, config.diameter)
+
+    def header(what: str, unit: str = "nm") -> fits.Header:
+        header = fits.Header()
+        header["OBJECT"] = f"{config.system} {what}"
+        header["BUNIT"] = unit
+        header["NSTEPS"] = (maps.steps, "steps accumulated")
+        header["CONFHASH"] = (config.config_hash, "hash of the run configuration")
+        return header
+
+    pixel = header("residual temporal RMS per pupil pixel")
+    pixel["PIXSCALE"] = (float(grid.delta[0]), "pupil pixel [m]")
+    stroke = header("DM stroke per actuator, NaN where none")
+    stroke["PITCH"] = (config.diameter / across, "actuator pitch [m]")
+    hdus = fits.HDUList(
+        [
+            fits.PrimaryHDU(np.sqrt(maps.residual_variance()).reshape(pupil) * 1e9, pixel),
+            fits.ImageHDU(
+                maps.residual_mean().reshape(pupil) * 1e9,
+                header("residual temporal mean per pupil pixel"),
+                name="MEAN",
+            ),
+            fits.ImageHDU(
+                actuator_map(maps.stroke_rms() * 1e9, cells, across), stroke, name="STROKE_RMS"
+            ),
+            fits.ImageHDU(
+                actuator_map(maps.stroke_peak * 1e9, cells, across), stroke, name="STROKE_PEAK"
+            ),
         ]
     )
     write_atomically(path, lambda tmp: hdus.writeto(tmp, output_verify="exception", overwrite=True))
@@ -499,7 +559,10 @@ class Run:
         table = Table(
             {column: np.array(values) for column, values in accumulator.telemetry.items()}
         )
-        table["time_s"].unit, table["wfe_nm"].unit = "s", "nm"
+        table["time_s"].unit = "s"
+        for column in table.colnames:
+            if column.endswith("_nm"):
+                table[column].unit = "nm"
         table.meta.update(
             system=config.system,
             scenario=config.scenario,
@@ -529,6 +592,8 @@ class Run:
             camera,
             "coronagraphic image",
         )
+        if accumulator.maps is not None and loop.subspaces is not None:
+            _write_maps(self.folder / "residual_maps.fits", accumulator.maps, loop, config)
         _write_snapshot(
             self.folder / "snapshot.fits",
             accumulator.last,

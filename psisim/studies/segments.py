@@ -93,6 +93,10 @@ def assembled(parts: list[dict], shape, steps_per_plane: int) -> Accumulator:
         whole.coronagraph_planes += accumulator.coronagraph_planes
         whole.plane_steps += accumulator.plane_steps
         whole.last = accumulator.last
+        if whole.maps is None:
+            whole.maps = accumulator.maps
+        else:
+            whole.maps.include(accumulator.maps)
     return whole
 
 
