@@ -75,6 +75,7 @@ class SimulationConfig:
     interaction: str = "push-pull"  # how the interaction matrix is measured: or "jacobian"
     reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
+    petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
     tip_tilt_delay_frames: int = 1  # in the tip/tilt loop's own frames
     tip_tilt_sensor: str = "pyramid"  # the pyramid's mean slopes, or "separate" (a centroid)
@@ -212,6 +213,7 @@ class SimulationConfig:
 #: Fields added to the configuration after runs were kept, with the value every earlier run had.
 _ADDED_FIELDS = {
     "pyramid_faces": 4,
+    "petal_gain": None,
     "tip_tilt_gain": 0.0,
     "tip_tilt_delay_frames": 1,
     "tip_tilt_sensor": "pyramid",
@@ -304,6 +306,7 @@ def simulation_config(
         modulation_steps=wfs.modulation_steps,
         frame_rate=frame_rate,
         gain=loop.gain,
+        petal_gain=loop.petal_gain,
         delay_frames=loop.delay_frames,
         science_wavelength=float(system.science.wavelength.to_value(u.m)),
         guide_star_magnitude=scenario.guide_star.magnitude,

@@ -135,6 +135,9 @@ class Loop:
     gain: float = spec("ratio")
     #: Frames between the end of a WFS exposure and the DM command it produces taking effect.
     delay_frames: int = spec("frames", 1)
+    #: The integrator's gain on the petal modes (the pistons of the pupil fragments between the
+    #: spiders, tip/tilt removed), set in the reconstructor; absent: the loop's ``gain``.
+    petal_gain: float | None = spec("ratio", None)
 
 
 @dataclass(frozen=True)

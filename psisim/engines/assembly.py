@@ -19,13 +19,14 @@ from psidesign.errors import DesignError
 from psisim.config import SimulationConfig, available_memory_bytes
 from psisim.control.calibration import CalibrationStore, calibrate, push_pull_columns
 from psisim.control.controllers import Integrator
+from psisim.control.modal_gains import scale_modes
 from psisim.disturbances.aberrations import Aberrations, StaticErrors, StaticWavefront
 from psisim.disturbances.atmosphere import Turbulence
 from psisim.disturbances.vibrations import ImageMotion, Vibrations
 from psisim.engines.loop import Calibration, Loop, LoopOptions
 from psisim.optics import pupils
 from psisim.optics.deformable_mirror import InfluenceMirror
-from psisim.optics.pupil_modes import RAD_TO_MAS, PupilModes
+from psisim.optics.pupil_modes import RAD_TO_MAS, PupilModes, petal_modes
 from psisim.optics.residual_subspaces import ResidualSubspaces
 from psisim.optics.tip_tilt_mirror import TipTiltMirror
 from psisim.wavefront_sensing.centroid import CentroidSensor
@@ -191,20 +192,22 @@ def pupil_of(config: SimulationConfig):
     return grid, aperture, PupilModes(grid, aperture)
 
 
-def leave_tip_tilt(matrix: np.ndarray, influence, modes: PupilModes, rows: int = 512) -> None:
-    """Make the DM's reconstructor leave tip and tilt to the tip/tilt mirror, in place: from
-    every command it gives, take out the actuator pattern of tip and tilt, so that the DM's
-    surface has none. With M the tip/tilt coefficients of each actuator's surface (2 x
-    actuators) and A = M^T (M M^T)^-1 (the patterns, each actuator in proportion to the
-    mode under it: M A = 1), the reconstructor becomes (1 - A M) R, and M (1 - A M) = 0.
-    Otherwise the two loops would both correct tip/tilt, the DM through the uneven slope
-    response at the pupil's edge."""
-    overlap = (influence.T @ (modes.weights[:, None] * modes.tip_tilt.T)).T
-    patterns = overlap.T @ np.linalg.inv(overlap @ overlap.T)
-    tip_tilt_of_commands = overlap @ matrix  # (2, slopes)
-    for start in range(0, matrix.shape[0], rows):
-        block = slice(start, start + rows)
-        matrix[block] -= (patterns[block] @ tip_tilt_of_commands).astype(matrix.dtype)
+def _modal_factors(config, parts: Parts, matrix: np.ndarray) -> None:
+    """The DM's reconstructor, in place, leaving tip and tilt to the tip/tilt mirror when it has
+    a loop and giving the petal modes their own gain when ``config.petal_gain`` is set
+    (`psisim.control.modal_gains.scale_modes`, all in one: the modes' patterns are made
+    together)."""
+    shapes, factors = [], []
+    if config.tip_tilt_gain > 0:
+        shapes += list(parts.modes.tip_tilt)
+        factors += [0.0, 0.0]
+    if config.petal_gain is not None:
+        fragments = pupils.pupil_fragments(config, parts.grid, parts.aperture)
+        petals = petal_modes(fragments, parts.modes)
+        shapes += list(petals)
+        factors += [config.petal_gain / config.gain] * len(petals)
+    if shapes:
+        scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
 
 
 def tip_tilt_reconstructor(optics, estimator, mirror: TipTiltMirror, probe: float) -> np.ndarray:
@@ -322,8 +325,7 @@ def assemble(
     """
     options = options or LoopOptions()
     matrix, calibration = _calibrated(config, parts, store, progress, calibrated)
-    if config.tip_tilt_gain > 0:
-        leave_tip_tilt(matrix, parts.mirror.influence, parts.modes)
+    _modal_factors(config, parts, matrix)
     stored = parts.loop_reconstructor(matrix) if parts.loop_reconstructor else matrix
     controllers = [
         Integrator(

@@ -81,3 +81,23 @@ class PupilModes:
     def rms(self, wavefront: np.ndarray) -> float:
         """The piston-removed RMS [m] of a wavefront over the aperture."""
         return math.sqrt(self.mean_square(wavefront))
+
+
+def petal_modes(fragments, modes: PupilModes) -> np.ndarray:
+    """The petal modes: the pistons of the pupil's fragments (``fragments``, pixels x
+    fragments, `psisim.optics.pupils.pupil_fragments`) made orthonormal over the aperture's
+    weights and orthogonal to piston, tip and tilt (Gram-Schmidt, twice for accuracy; a
+    fragment's piston that the others' already span is dropped: six fragments give five modes),
+    shape (modes, pixels)."""
+    weights = modes.weights
+    basis, petals = list(modes.basis), []
+    for column in np.asarray(fragments.toarray() if hasattr(fragments, "toarray") else fragments).T:
+        shape = (column > 0).astype(float)
+        for _ in range(2):
+            for previous in basis:
+                shape = shape - np.sum(weights * shape * previous) * previous
+        norm = math.sqrt(np.sum(weights * shape * shape))
+        if norm > 1e-6:
+            basis.append(shape / norm)
+            petals.append(shape / norm)
+    return np.array(petals)

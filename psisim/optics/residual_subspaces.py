@@ -5,7 +5,8 @@ Per step, the loop's residual (piston removed, over the aperture's weights) is s
 - ``tip_tilt_nm``: its tip and tilt;
 - ``petal_nm``: the petal modes, the piston of each pupil fragment the spiders cut (the angular
   sectors between the telescope's spider arms, `psisim.optics.pupils.pupil_fragments`; six for
-  TMT and Keck). A pyramid sensor sees a fragment's piston only through the diffraction across
+  TMT and Keck), orthogonal to piston, tip and tilt (`psisim.optics.pupil_modes.petal_modes`:
+  five modes). A pyramid sensor sees a fragment's piston only through the diffraction across
   the spider, so a loop can leave it (the island or petal effect of ELT-class pyramid systems:
   Bertrou-Cantou et al. 2022, A&A 658, A49; Engler et al. 2022, A&A 666, A144);
 - ``segment_piston_nm``: the piston of each primary-mirror segment;
@@ -30,6 +31,7 @@ import numpy as np
 import scipy.sparse
 
 from psisim.optics import pupils
+from psisim.optics.pupil_modes import petal_modes
 
 #: The telemetry columns, in the order they are kept.
 COLUMNS = (
@@ -84,7 +86,7 @@ class ResidualSubspaces:
     modes : psisim.optics.pupil_modes.PupilModes
         The aperture's weights, piston, tip and tilt.
     fragments, segments : scipy.sparse matrix, (pixels, regions)
-        The pupil fragments' and the segments' indicators (transmission) on ``grid``.
+        The pupil fragments' and the segments' transmission on ``grid``.
     band_edges : sequence of float
         The bands' lower edges after 0 [cycles per pupil]: 5, half the DM's cut-off, the
         cut-off, the WFS's Nyquist frequency.
@@ -97,7 +99,7 @@ class ResidualSubspaces:
     def __init__(self, grid, modes, fragments, segments, band_edges, edge, spider):
         self.grid, self.modes, self.weights = grid, modes, modes.weights
         # Regions by pixels, stored transposed (regions x pixels): one product per projection.
-        self.fragments = scipy.sparse.csr_matrix(scipy.sparse.csc_matrix(fragments).T)
+        self.petals = petal_modes(fragments, modes)
         self.segments = scipy.sparse.csr_matrix(scipy.sparse.csc_matrix(segments).T)
         self.edge, self.spider = np.asarray(edge, bool), np.asarray(spider, bool)
         diameter = float(np.ptp(grid.x) + grid.delta[0])
@@ -150,7 +152,7 @@ class ResidualSubspaces:
         )
         values = {
             "tip_tilt_nm": math.sqrt(np.sum(tip_tilt**2)),
-            "petal_nm": math.sqrt(_piston_rms_squared(self.fragments, weights, residual)),
+            "petal_nm": math.sqrt(np.sum((self.petals @ (weights * residual)) ** 2)),
             "segment_piston_nm": math.sqrt(_piston_rms_squared(self.segments, weights, residual)),
             "low_order_nm": math.sqrt(np.sum(low**2)),
             **{name: math.sqrt(p) for name, p in zip(BANDS, power, strict=True)},

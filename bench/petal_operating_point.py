@@ -1,0 +1,147 @@
+"""How the closed loop sees the petal modes at its operating point (issue 29's second question).
+
+`bench/petal_response.py` found the petal modes made by the DM, seen by the pyramid and returned
+by the reconstructor at a flat wavefront. Here the loop of the system's defaults runs
+``--steps`` steps; then, at the residual it holds, each petal mode (the DM's fit of one pupil
+fragment's piston), a defocus and a mid-frequency ripple are probed by +/- ``--probe`` [m of
+wavefront] with noiseless pyramid frames, and the reconstructor's answer is projected back on the
+probed mode: the loop's gain on it there (its optical gain times the reconstructor's), against
+the same probe at a flat wavefront. Needs the system's calibration in the store.
+
+    .venv/bin/python bench/petal_operating_point.py --system psi-red --steps 400
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import scipy.sparse.linalg
+
+from psidesign.definitions.scenario import scenario_for
+from psidesign.definitions.system import load_system
+from psisim.config import simulation_config
+from psisim.control.calibration import CalibrationStore, default_store_path
+from psisim.engines import fast
+from psisim.optics import pupils
+from psisim.studies.breakdown import DMFit
+
+
+def probes_of_petals(probes: dict) -> np.ndarray:
+    return np.array([shape for name, shape in probes.items() if name.startswith("petal")])
+
+
+def _orthonormal(shapes, weights, removed):
+    """``shapes`` orthonormal over ``weights`` and to the ``removed`` modes (piston, tip and
+    tilt), dependent ones dropped."""
+    basis = [m for m in removed]
+    kept = []
+    for shape in shapes:
+        for _ in range(2):
+            for previous in basis:
+                shape = shape - np.sum(weights * shape * previous) * previous
+        norm = np.sqrt(np.sum(weights * shape**2))
+        if norm > 1e-6:
+            basis.append(shape / norm)
+            kept.append(shape / norm)
+    return np.array(kept)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--system", default="psi-red")
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--probe", type=float, default=20e-9, help="m of wavefront RMS")
+    parser.add_argument("--seed", type=int, default=None)
+    args = parser.parse_args()
+    system = load_system(args.system)
+    config = simulation_config(system, scenario_for(system, None), args.steps / 1000 + 0.01)
+    if args.seed is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, seed=args.seed)
+    started = time.perf_counter()
+    loop = fast.build(config, CalibrationStore(default_store_path()))
+    print(f"built in {time.perf_counter() - started:.0f} s; {loop.calibration}")
+    weights = loop.modes.weights
+    mirror = loop.deformable_mirror
+    influence = mirror.influence.tocsc()
+    grid = loop.subspaces.grid
+    fragments = pupils.pupil_fragments(config, grid, np.asarray(weights) > 0).toarray()
+    normal = (influence.T @ scipy.sparse.diags(weights) @ influence).tocsc()
+    solve = scipy.sparse.linalg.factorized(normal)
+
+    def fit(target):  # the strokes whose surface is closest to ``target`` [m]
+        return solve(influence.T @ (weights * target))
+
+    def unit(shape):  # zero mean, 1 m RMS over the aperture
+        shape = shape - np.sum(weights * shape)
+        return shape / np.sqrt(np.sum(weights * shape**2))
+
+    probes = {f"petal {k}": unit(fragments[:, k]) for k in range(fragments.shape[1])}
+    probes["defocus"] = unit(np.asarray(grid.x**2 + grid.y**2))
+    probes["ripple 20 c/p"] = unit(np.cos(2 * np.pi * 20 * np.asarray(grid.x) / config.diameter))
+    strokes = {name: fit(shape) for name, shape in probes.items()}  # 1 m RMS of surface each
+    controller = loop.controllers[0]
+
+    def gain_at(wavefront, name):
+        """The loop's answer to a probe of ``name``: the reconstructed surface's projection on
+        the probed surface, per probed surface (1: the reconstructor returns what it sees)."""
+        surface = mirror.surface(strokes[name] * args.probe / 2)  # wavefront 2x the surface
+        slopes = [
+            loop.pyramid.measure(wavefront + sign * 2 * surface, None)["pyramid"]
+            for sign in (1, -1)
+        ]
+        answer = controller.reconstructor @ ((slopes[0] - slopes[1]) / 2).astype(controller.dtype)
+        back = mirror.surface(np.asarray(answer, float))
+        return float(np.sum(weights * back * surface) / np.sum(weights * surface**2))
+
+    flat = {name: gain_at(np.zeros(grid.size), name) for name in probes}
+    petal_rms = []
+    with loop.stepping():
+        for _ in range(args.steps):
+            frame = loop.step()
+            petal_rms.append(frame["petal_nm"])
+        residual = frame["residual"]
+        print(
+            f"after {args.steps} steps: residual {frame['wfe_nm']:.1f} nm, petal "
+            f"{frame['petal_nm']:.1f} nm (RMS over the last half "
+            f"{np.sqrt(np.mean(np.square(petal_rms[len(petal_rms) // 2 :]))):.1f} nm)"
+        )
+        # What the loop reads as petals from a residual that has none: the petal signal of the
+        # residual with its petal modes taken out, of its part the DM can make and of the rest.
+        petal_basis = _orthonormal(probes_of_petals(probes), weights, loop.modes.basis)
+        mirror_fit = DMFit(influence, weights)
+
+        def petal_part(wavefront):
+            return (petal_basis @ (weights * wavefront)) @ petal_basis
+
+        def read_petals(wavefront):  # the petal wavefront [m] the loop's command would take out
+            slopes = loop.pyramid.measure(wavefront, None)["pyramid"]
+            answer = controller.reconstructor @ slopes.astype(controller.dtype)
+            return 2 * petal_part(mirror.surface(np.asarray(answer, float)))
+
+        def nm(wavefront):
+            return 1e9 * np.sqrt(np.sum(weights * wavefront**2))
+
+        true = petal_part(residual)
+        without = residual - true
+        in_band = mirror_fit.fit(without)
+        print(f"residual's petal modes: {nm(true):.1f} nm; the loop reads from")
+        for name, shown in (
+            ("the residual", residual),
+            ("its petals alone", true),
+            ("all but its petals", without),
+            ("that, in band", in_band),
+            ("that, out of band", without - in_band),
+        ):
+            print(f"  {name:<22} {nm(read_petals(shown)):7.1f} nm of petal modes")
+        print(f"{'probe':<16} {'flat':>8} {'in loop':>8} {'ratio':>7}")
+        for name in probes:
+            there = gain_at(residual, name)
+            print(f"{name:<16} {flat[name]:8.3f} {there:8.3f} {there / flat[name]:7.3f}")
+
+
+if __name__ == "__main__":
+    main()
