@@ -52,8 +52,8 @@ def test_a_petal_wavefront_is_all_petal_and_low_frequency(tmt):
     assert subspaces.columns_of(1e-7 * modes.tip_tilt[0])["petal_nm"] < 1e-6
 
 
-def test_segment_pistons_and_regions(tmt):
-    config, grid, aperture, modes, subspaces = tmt
+def test_segment_pistons(tmt):
+    config, grid, _, modes, subspaces = tmt
     segments = pupils.segment_matrix(config, grid)
     pistons = np.random.default_rng(5).normal(size=segments.shape[1]) * 20e-9
     wavefront = np.asarray(segments @ pistons)
@@ -61,7 +61,6 @@ def test_segment_pistons_and_regions(tmt):
     # Grey pixels at the gaps mix two segments' pistons: measured 5.5% low at these 0.23 m
     # pixels on 1.44 m segments.
     assert columns["segment_piston_nm"] == pytest.approx(_rms(modes, wavefront), rel=0.1)
-
 
 
 def test_the_outer_ring_of_a_disc_is_its_annulus():
