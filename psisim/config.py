@@ -76,6 +76,7 @@ class SimulationConfig:
     reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
     petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
+    valid_actuator_fraction: float = 0.0  # below it an actuator is slaved (0: all driven)
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
     tip_tilt_delay_frames: int = 1  # in the tip/tilt loop's own frames
     tip_tilt_sensor: str = "pyramid"  # the pyramid's mean slopes, or "separate" (a centroid)
@@ -202,6 +203,7 @@ class SimulationConfig:
             "modulation_steps",
             "probe_fraction",
             "rcond",
+            "valid_actuator_fraction",
             "optics_oversampling",
             "interaction",
             "pyramid_faces",
@@ -214,6 +216,7 @@ class SimulationConfig:
 _ADDED_FIELDS = {
     "pyramid_faces": 4,
     "petal_gain": None,
+    "valid_actuator_fraction": 0.0,
     "tip_tilt_gain": 0.0,
     "tip_tilt_delay_frames": 1,
     "tip_tilt_sensor": "pyramid",
@@ -306,7 +309,8 @@ def simulation_config(
         modulation_steps=wfs.modulation_steps,
         frame_rate=frame_rate,
         gain=loop.gain,
-        petal_gain=loop.petal_gain,
+        petal_gain=system.control.petal_gain,
+        valid_actuator_fraction=system.control.valid_actuator_fraction,
         delay_frames=loop.delay_frames,
         science_wavelength=float(system.science.wavelength.to_value(u.m)),
         guide_star_magnitude=scenario.guide_star.magnitude,

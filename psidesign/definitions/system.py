@@ -135,6 +135,16 @@ class Loop:
     gain: float = spec("ratio")
     #: Frames between the end of a WFS exposure and the DM command it produces taking effect.
     delay_frames: int = spec("frames", 1)
+
+
+@dataclass(frozen=True)
+class Control:
+    """How the DM's loop turns slopes into commands (the simulation's reconstructor)."""
+
+    #: Actuators with less than this share of their influence's power inside the aperture are
+    #: not driven by the reconstructor but slaved to the mean of their driven neighbours (as
+    #: Keck's, SPHERE's and GPI's edge actuators are); 0: every kept actuator is driven.
+    valid_actuator_fraction: float = spec("fraction", 0.0)
     #: The integrator's gain on the petal modes (the pistons of the pupil fragments between the
     #: spiders, tip/tilt removed), set in the reconstructor; absent: the loop's ``gain``.
     petal_gain: float | None = spec("ratio", None)
@@ -318,6 +328,7 @@ _SECTIONS: dict[str, type] = {
     "concept": Concept,
     "loop": Loop,
     "tip_tilt": TipTilt,
+    "control": Control,
     "science": Science,
     "budget": Budget,
     "simulation": Simulation,
@@ -346,6 +357,7 @@ class System:
     concept: Concept = field(default_factory=Concept)
     loop: Loop | None = None
     tip_tilt: TipTilt | None = None
+    control: Control = field(default_factory=Control)
     science: Science | None = None
     budget: Budget = field(default_factory=Budget)
     simulation: Simulation = field(default_factory=Simulation)

@@ -199,6 +199,8 @@ def calibrate(
     key: str,
     *,
     batches,
+    interaction_key: str | None = None,
+    slaving=None,
     inverse=None,
     progress=None,
 ):
@@ -216,7 +218,15 @@ def calibrate(
     rcond : float
         Tikhonov regularisation relative to the largest singular value.
     key : str
-        Store key: the engine and `SimulationConfig.calibration_key`.
+        Store key of the reconstructor: the engine and `SimulationConfig.calibration_key`.
+    interaction_key : str, optional
+        Store key of the interaction matrix, which does not depend on the reconstructor's own
+        choices (its regularisation, its slaving): a matrix already measured is inverted anew.
+        Default: ``key``.
+    slaving : sparse matrix (actuators x driven), optional
+        The strokes of every actuator from those of the driven ones
+        (`psisim.optics.deformable_mirror.slaving_matrix`): the driven actuators' reconstructor
+        R_d is the inverse of the interaction matrix times it, M S, and the reconstructor S R_d.
     inverse : callable, optional
         ``inverse(matrix, rcond)``; `hcipy.inverse_tikhonov` (SVD) when not given.
 
@@ -225,14 +235,24 @@ def calibrate(
     reconstructor : ndarray, shape (actuators, slopes)
     reference_slopes : ndarray
     reused : bool
-        Whether they came from the store.
+        Whether the reconstructor came from the store.
     """
     stored = store.load("reconstructor", key)
     if stored is not None:
         return stored["reconstructor"], stored["reference_slopes"], True
     reference = reference_slopes()
-    interaction = measure_interaction_matrix(columns, actuators, batches(), progress)
-    store.save("interaction_matrix", key, interaction_matrix=interaction)
-    reconstructor = (inverse or hcipy.inverse_tikhonov)(interaction, rcond)
+    interaction_key = interaction_key or key
+    measured = store.load("interaction_matrix", interaction_key)
+    if measured is not None:
+        interaction = measured["interaction_matrix"]
+    else:
+        interaction = measure_interaction_matrix(columns, actuators, batches(), progress)
+        store.save("interaction_matrix", interaction_key, interaction_matrix=interaction)
+    invert = inverse or hcipy.inverse_tikhonov
+    if slaving is None:
+        reconstructor = invert(interaction, rcond)
+    else:  # M S without a dense copy of S: (S^T M^T)^T
+        driven = np.asarray((slaving.T @ interaction.T).T, dtype=interaction.dtype)
+        reconstructor = np.asarray(slaving @ invert(driven, rcond), dtype=np.float32)
     store.save("reconstructor", key, reconstructor=reconstructor, reference_slopes=reference)
     return reconstructor, reference, False

@@ -25,7 +25,12 @@ from psisim.disturbances.atmosphere import Turbulence
 from psisim.disturbances.vibrations import ImageMotion, Vibrations
 from psisim.engines.loop import Calibration, Loop, LoopOptions
 from psisim.optics import pupils
-from psisim.optics.deformable_mirror import InfluenceMirror
+from psisim.optics.deformable_mirror import (
+    InfluenceMirror,
+    actuator_cells,
+    illuminated_fraction,
+    slaving_matrix,
+)
 from psisim.optics.pupil_modes import RAD_TO_MAS, PupilModes, petal_modes
 from psisim.optics.residual_subspaces import ResidualSubspaces
 from psisim.optics.tip_tilt_mirror import TipTiltMirror
@@ -37,10 +42,22 @@ from psisim.wavefront_sensing.pyramid import PyramidEstimator, PyramidSensor
 STREAMS = ("pyramid noise", "aberrations", "vibrations", "centroid noise")
 
 
+#: The reconstructor's own choices at the values the interaction matrix's store key is made
+#: with (the matrix does not depend on them; matrices stored before the choices were made
+#: keep their keys).
+INTERACTION_KEY_CHOICES = {"rcond": 1e-3, "valid_actuator_fraction": 0.0}
+
+
 def store_key(name: str, config: SimulationConfig, method: str) -> str:
     """The key of a calibration in a `CalibrationStore`: the engine's (or its variant's) name and
     `SimulationConfig.calibration_key` with the way the interaction matrix is measured."""
     return f"{name}-{dataclasses.replace(config, interaction=method).calibration_key}"
+
+
+def interaction_store_key(name: str, config: SimulationConfig, method: str) -> str:
+    """The key of an interaction matrix in a `CalibrationStore`: `store_key` with the
+    reconstructor's own choices at `INTERACTION_KEY_CHOICES`."""
+    return store_key(name, dataclasses.replace(config, **INTERACTION_KEY_CHOICES), method)
 
 
 def actuator_batches(count: int, size: int) -> list[np.ndarray]:
@@ -238,6 +255,15 @@ def calibrator_of(parts: Parts):
     return parts.calibrator(calibration_frames(parts), parts.estimator)
 
 
+def slaving_of(config, parts: Parts):
+    """The slaving of the actuators below ``config.valid_actuator_fraction`` of illumination to
+    their driven neighbours (`psisim.optics.deformable_mirror.slaving_matrix`)."""
+    influence = parts.mirror.influence
+    cells = actuator_cells(influence, parts.grid, config.actuators_across, config.diameter)
+    valid = illuminated_fraction(influence, parts.aperture) >= config.valid_actuator_fraction
+    return slaving_matrix(cells, valid, config.actuators_across)
+
+
 def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
     """The DM's reconstructor (the estimator's reference slopes set) and its `Calibration`."""
     estimator, mirror, frames = parts.estimator, parts.mirror, calibration_frames(parts)
@@ -247,6 +273,9 @@ def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
 
     calibrator = calibrator_of(parts)
     key = store_key(parts.name, config, calibrator.method)
+    slaving = None
+    if config.valid_actuator_fraction > 0:
+        slaving = slaving_of(config, parts)
     if calibrated:
         matrix, estimator.reference_slopes, reused = calibrate(
             calibrator.columns,
@@ -256,6 +285,8 @@ def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
             store,
             key,
             batches=calibrator.batches,
+            interaction_key=interaction_store_key(parts.name, config, calibrator.method),
+            slaving=slaving,
             inverse=parts.inverse,
             progress=progress,
         )

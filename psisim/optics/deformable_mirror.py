@@ -101,3 +101,45 @@ def actuator_map(values: np.ndarray, cells: np.ndarray, actuators_across: int) -
     image = np.full(actuators_across**2, math.nan)
     image[cells] = values
     return image.reshape(actuators_across, actuators_across)
+
+
+def illuminated_fraction(influence, aperture) -> np.ndarray:
+    """Each actuator's share of its influence function's power that the aperture transmits."""
+    influence = scipy.sparse.csc_matrix(influence)
+    squared = influence.multiply(influence)
+    power = np.asarray(squared.sum(axis=0)).ravel()
+    inside = np.asarray(squared.T @ np.asarray(aperture, float)).ravel()
+    return inside / power
+
+
+def slaving_matrix(cells: np.ndarray, valid: np.ndarray, actuators_across: int):
+    """The actuators' strokes from those of the ``valid`` ones, (actuators x valid), sparse: a
+    valid actuator follows its own command, any other the mean of its valid neighbours among
+    the eight around it (none: it stays flat), as Keck's, SPHERE's and GPI's slaved actuators
+    do. ``cells`` are the actuators' cells on the DM's square grid (`actuator_cells`)."""
+    valid = np.asarray(valid, bool)
+    column_of = np.full(actuators_across**2, -1)
+    column_of[cells[valid]] = np.arange(np.count_nonzero(valid))
+    rows, columns, values = [], [], []
+    for index, cell in enumerate(cells):
+        if valid[index]:
+            rows.append(index)
+            columns.append(column_of[cell])
+            values.append(1.0)
+            continue
+        row, column = divmod(int(cell), actuators_across)
+        near = [
+            column_of[(row + dr) * actuators_across + column + dc]
+            for dr in (-1, 0, 1)
+            for dc in (-1, 0, 1)
+            if (dr or dc)
+            and 0 <= row + dr < actuators_across
+            and 0 <= column + dc < actuators_across
+            and column_of[(row + dr) * actuators_across + column + dc] >= 0
+        ]
+        rows += [index] * len(near)
+        columns += near
+        values += [1.0 / max(len(near), 1)] * len(near)
+    return scipy.sparse.csr_matrix(
+        (values, (rows, columns)), shape=(len(cells), np.count_nonzero(valid))
+    )

@@ -8,7 +8,11 @@
 - ``contrast_comparison.png``: several runs' median curves, divided by the first run's value at
   2 lambda/D (Figure 7: PSI-Red with and without the Keck-like segment pistons);
 - ``tip_tilt.png``: the power spectra of the residual tip and tilt on the sky, the vibration
-  lines marked (beyond the paper, whose turbulence has no tip/tilt).
+  lines marked (beyond the paper, whose turbulence has no tip/tilt);
+- ``subspaces.png``: where the residual lives against time (its RMS in the petal modes, tip/tilt,
+  the segments' pistons, the low orders and the bands of spatial frequency, each over 10 ms);
+- ``residual_maps.png``: the residual's temporal RMS over the pupil and the DM's RMS and peak
+  stroke per actuator (``residual_maps.fits``).
 """
 
 from __future__ import annotations
@@ -223,4 +227,68 @@ def plot_tip_tilt(spectra, path, title: str = "", lines=()) -> Path:
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
     figure.suptitle(title, fontsize=10)
+    return save_figure(figure, path)
+
+
+#: The subspaces drawn against time, with their legends.
+_SUBSPACE_CURVES = {
+    "petal_nm": "petal modes",
+    "tip_tilt_nm": "tip/tilt",
+    "segment_piston_nm": "segment pistons",
+    "low_order_nm": "Zernike orders 2-5",
+    "band_lowest_nm": "< 5 cycles/pupil",
+    "band_low_nm": "5 to half the DM cut-off",
+    "band_high_nm": "half to the DM cut-off",
+    "band_beyond_dm_nm": "DM cut-off to WFS Nyquist",
+    "band_beyond_wfs_nm": "beyond WFS Nyquist",
+}
+
+
+def plot_subspaces(run_folder, path, title: str = "", window_s: float = 0.01) -> Path | None:
+    """The residual's RMS in each subspace against time (RMS over ``window_s``); None for a run
+    made before they were kept."""
+    table = read_telemetry(run_folder)
+    if "petal_nm" not in table.colnames or not np.isfinite(table["petal_nm"]).any():
+        return None
+    plt = pyplot()
+    time_s = np.asarray(table["time_s"], float)
+    step = max(1, round(window_s / (time_s[1] - time_s[0]))) if len(time_s) > 1 else 1
+    rows = len(time_s) // step * step or len(time_s)
+    figure, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
+    for index, (column, label) in enumerate(_SUBSPACE_CURVES.items()):
+        values = np.asarray(table[column], float)[:rows]
+        rms = np.sqrt(np.mean(values.reshape(-1, min(step, rows)) ** 2, axis=1))
+        axis = axes[0] if index < 4 else axes[1]
+        axis.plot(time_s[:rows].reshape(-1, min(step, rows))[:, -1], rms, lw=0.8, label=label)
+    for axis, what in zip(axes, ("modes", "bands of spatial frequency"), strict=True):
+        axis.set_ylabel(f"residual in {what} [nm RMS]")
+        axis.legend(fontsize=7, ncol=3)
+    axes[1].set_xlabel("time [s]")
+    figure.suptitle(title)
+    return save_figure(figure, path)
+
+
+def plot_residual_maps(run_folder, path, title: str = "") -> Path | None:
+    """The residual's temporal RMS per pupil pixel and the DM's RMS and peak stroke per
+    actuator; None for a run made before ``residual_maps.fits``."""
+    source = Path(run_folder) / "residual_maps.fits"
+    if not source.exists():
+        return None
+    with fits.open(source) as hdus:
+        maps = [
+            (np.array(hdus[0].data), "residual RMS over time [nm]"),
+            (np.array(hdus["STROKE_RMS"].data), "DM stroke RMS [nm]"),
+            (np.array(hdus["STROKE_PEAK"].data), "DM stroke peak [nm]"),
+        ]
+    plt = pyplot()
+    figure, axes = plt.subplots(1, 3, figsize=(12, 4), layout="constrained")
+    for axis, (image, label) in zip(axes, maps, strict=True):
+        finite = image[np.isfinite(image)]
+        top = np.percentile(finite, 99.9) if finite.size else 1
+        shown = axis.imshow(image, origin="lower", cmap="magma", vmin=0, vmax=top)
+        axis.set_title(label, fontsize=9)
+        axis.set_xticks([])
+        axis.set_yticks([])
+        figure.colorbar(shown, ax=axis, shrink=0.8)
+    figure.suptitle(title)
     return save_figure(figure, path)

@@ -194,6 +194,32 @@ def _against_part(curve, name: str, against, path: Path, label: str):
     )
 
 
+def _subspace_table(run_folder) -> dict | None:
+    """The residual's RMS in each subspace over the run, and the largest and smallest of its
+    one-second values (None for a run made before they were kept)."""
+    from psisim.optics.residual_subspaces import COLUMNS
+    from psisim.products.results import per_second_telemetry
+
+    seconds = per_second_telemetry(run_folder)
+    if "petal_nm" not in seconds.colnames or not np.isfinite(seconds["petal_nm"]).all():
+        return None
+    from psisim.products.run import read_telemetry
+
+    table = read_telemetry(run_folder)
+    rows = {"subspace": [], "RMS over the run": [], "smallest second": [], "largest second": []}
+    for column in COLUMNS:
+        values = np.asarray(table[column], float)
+        rows["subspace"].append(column.removesuffix("_nm").replace("_", " "))
+        rows["RMS over the run"].append(f"{np.sqrt(np.mean(values**2)):.1f} nm")
+        rows["smallest second"].append(f"{np.min(seconds[column]):.1f} nm")
+        rows["largest second"].append(f"{np.max(seconds[column]):.1f} nm")
+    return _table(
+        "Where the residual lives (subspaces overlap; only the bands add up)",
+        rows,
+        ("RMS over the run", "smallest second", "largest second"),
+    )
+
+
 def report_section(images, folder: Path, against=None) -> dict:
     """The section of a run (`psisim.products.exposures.RunImages`), its figures drawn into
     ``folder``: telemetry, snapshot and contrast against the run's own error budget, its
@@ -202,7 +228,12 @@ def report_section(images, folder: Path, against=None) -> dict:
     from psidesign.budget.error_budget import compute_budget, marechal_strehl
     from psisim.config import run_definition
     from psisim.products.exposures import exposure_contrast, sum_exposures
-    from psisim.products.figures import plot_snapshot, plot_telemetry
+    from psisim.products.figures import (
+        plot_residual_maps,
+        plot_snapshot,
+        plot_subspaces,
+        plot_telemetry,
+    )
     from psisim.products.run import loop_warning, telemetry_means
 
     config, record = images.config, images.record
@@ -232,6 +263,23 @@ def report_section(images, folder: Path, against=None) -> dict:
         ),
     ]
     contrast, tables, compared = None, [], None
+    where = _subspace_table(images.folder)
+    if where is not None:
+        tables.append(where)
+    for caption, drawn in (
+        (
+            "Where the residual lives: its RMS in the petal modes, tip/tilt, the segments' "
+            "pistons, the low orders and the bands of spatial frequency against time",
+            plot_subspaces(images.folder, folder / "subspaces.png", label),
+        ),
+        (
+            "The residual's RMS over time at each pupil pixel, and each DM actuator's RMS and "
+            "peak stroke over the run",
+            plot_residual_maps(images.folder, folder / "residual_maps.png", label),
+        ),
+    ):
+        if drawn is not None:
+            figures.append((caption, drawn))
     if curve is not None:
         figures.append(_contrast_figure(images, curve, budget, folder / "contrast.png", label))
         contrast = _contrast_table(curve, budget)

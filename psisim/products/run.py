@@ -266,6 +266,10 @@ def _write_maps(path: Path, maps, loop, config) -> None:
     pupil = tuple(grid.shape)
     across = config.actuators_across
     cells = actuator_cells(loop.deformable_mirror.influence, grid, across, config.diameter)
+    outside = loop.modes.weights <= 0
+
+    def pupil_map(values):  # NaN outside the aperture
+        return np.where(outside, np.nan, values).reshape(pupil) * 1e9
 
     def header(what: str, unit: str = "nm") -> fits.Header:
         header = fits.Header()
@@ -281,9 +285,9 @@ def _write_maps(path: Path, maps, loop, config) -> None:
     stroke["PITCH"] = (config.diameter / across, "actuator pitch [m]")
     hdus = fits.HDUList(
         [
-            fits.PrimaryHDU(np.sqrt(maps.residual_variance()).reshape(pupil) * 1e9, pixel),
+            fits.PrimaryHDU(pupil_map(np.sqrt(maps.residual_variance())), pixel),
             fits.ImageHDU(
-                maps.residual_mean().reshape(pupil) * 1e9,
+                pupil_map(maps.residual_mean()),
                 header("residual temporal mean per pupil pixel"),
                 name="MEAN",
             ),
