@@ -54,9 +54,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--probe", type=float, default=20e-9, help="m of wavefront RMS")
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    system = load_system(args.system)
-    config = simulation_config(system, scenario_for(system, None), args.steps / 1000 + 0.01)
+    from psidesign.definitions.documents import split_overrides
+
+    system_overrides, scenario_overrides = split_overrides(args.set)
+    system = load_system(args.system, system_overrides)
+    scenario = scenario_for(system, None, scenario_overrides)
+    config = simulation_config(system, scenario, args.steps / 1000 + 0.01)
     if args.seed is not None:
         import dataclasses
 
@@ -114,29 +119,31 @@ def main() -> None:
         petal_basis = _orthonormal(probes_of_petals(probes), weights, loop.modes.basis)
         mirror_fit = DMFit(influence, weights)
 
-        def petal_part(wavefront):
-            return (petal_basis @ (weights * wavefront)) @ petal_basis
-
-        def read_petals(wavefront):  # the petal wavefront [m] the loop's command would take out
-            slopes = loop.pyramid.measure(wavefront, None)["pyramid"]
-            answer = controller.reconstructor @ slopes.astype(controller.dtype)
-            return 2 * petal_part(mirror.surface(np.asarray(answer, float)))
-
         def nm(wavefront):
             return 1e9 * np.sqrt(np.sum(weights * wavefront**2))
 
-        true = petal_part(residual)
-        without = residual - true
-        in_band = mirror_fit.fit(without)
-        print(f"residual's petal modes: {nm(true):.1f} nm; the loop reads from")
-        for name, shown in (
-            ("the residual", residual),
-            ("its petals alone", true),
-            ("all but its petals", without),
-            ("that, in band", in_band),
-            ("that, out of band", without - in_band),
-        ):
-            print(f"  {name:<22} {nm(read_petals(shown)):7.1f} nm of petal modes")
+        for label, basis in (("petal modes", petal_basis), ("tip/tilt", loop.modes.tip_tilt)):
+
+            def part(wavefront, basis=basis):
+                return (basis @ (weights * wavefront)) @ basis
+
+            def read(wavefront, part=part):  # the modes' wavefront the loop's command takes out
+                slopes = loop.pyramid.measure(wavefront, None)["pyramid"]
+                answer = controller.reconstructor @ slopes.astype(controller.dtype)
+                return 2 * part(mirror.surface(np.asarray(answer, float)))
+
+            true = part(residual)
+            without = residual - true
+            in_band = mirror_fit.fit(without)
+            print(f"residual's {label}: {nm(true):.1f} nm; the loop reads from")
+            for name, shown in (
+                ("the residual", residual),
+                (f"its {label} alone", true),
+                (f"all but its {label}", without),
+                ("that, in band", in_band),
+                ("that, out of band", without - in_band),
+            ):
+                print(f"  {name:<26} {nm(read(shown)):7.1f} nm of {label}")
         print(f"{'probe':<16} {'flat':>8} {'in loop':>8} {'ratio':>7}")
         for name in probes:
             there = gain_at(residual, name)

@@ -210,21 +210,26 @@ def pupil_of(config: SimulationConfig):
 
 
 def _modal_factors(config, parts: Parts, matrix: np.ndarray) -> None:
-    """The DM's reconstructor, in place, leaving tip and tilt to the tip/tilt mirror when it has
-    a loop and giving the petal modes their own gain when ``config.petal_gain`` is set
+    """The DM's reconstructor, in place: its commands kept free of tip and tilt, and the petal
+    modes given their own gain when ``config.petal_gain`` is set
     (`psisim.control.modal_gains.scale_modes`, all in one: the modes' patterns are made
-    together)."""
-    shapes, factors = [], []
-    if config.tip_tilt_gain > 0:
-        shapes += list(parts.modes.tip_tilt)
-        factors += [0.0, 0.0]
+    together).
+
+    Tip and tilt: the slopes the DM's loop reads have their means removed (paper section 3.1),
+    so that nothing in them measures tip/tilt but the uneven response at the pupil's edge; a DM
+    free to make tip/tilt leaks it from every command and lets it wander, unseen (measured in
+    PSI-Red at its defaults, 3 s: 40-140 nm of tip/tilt in the residual, per quarter second,
+    from turbulence without any; the loop read 2% of it). Tip/tilt is the tip/tilt mirror's,
+    when there is one, or the turbulence's to keep.
+    """
+    shapes = list(parts.modes.tip_tilt)
+    factors = [0.0, 0.0]
     if config.petal_gain is not None:
         fragments = pupils.pupil_fragments(config, parts.grid, parts.aperture)
         petals = petal_modes(fragments, parts.modes)
         shapes += list(petals)
         factors += [config.petal_gain / config.gain] * len(petals)
-    if shapes:
-        scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
+    scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
 
 
 def tip_tilt_reconstructor(optics, estimator, mirror: TipTiltMirror, probe: float) -> np.ndarray:

@@ -203,7 +203,7 @@ class Loop:
 
     def step(self, timer=_untimed) -> dict:
         """One loop step; returns the telemetry and the science images of the frame, its
-        residual wavefront [m] and the DM's strokes [m]."""
+        residual wavefront [m] (with the aperture's weights) and the DM's strokes [m]."""
         self.step_index += 1
         now = self.step_index / self.frame_rate
         with timer("atmosphere"):
@@ -245,6 +245,7 @@ class Loop:
             "psf": psf,
             "coronagraph": coronagraphic,
             "residual": opd,
+            "pupil_weights": self.modes.weights,
             "strokes": strokes,
         }
 

@@ -164,14 +164,19 @@ class ResidualSubspaces:
 
 class ResidualMaps:
     """Per-pixel and per-actuator statistics accumulated over a run: the residual's temporal mean
-    and mean square at each pupil pixel, and each actuator's mean square and peak stroke.
+    and mean square at each pupil pixel (each step's piston over the aperture taken out), and
+    each actuator's mean square and peak stroke.
 
     Parameters
     ----------
-    pixels, actuators : int
+    weights : ndarray
+        The aperture's weights (sum 1) on the pupil's pixels.
+    actuators : int
     """
 
-    def __init__(self, pixels: int, actuators: int):
+    def __init__(self, weights: np.ndarray, actuators: int):
+        self.weights = np.asarray(weights, float)
+        pixels = self.weights.size
         self.steps = 0
         self.residual_sum = np.zeros(pixels)
         self.residual_square_sum = np.zeros(pixels)
@@ -181,6 +186,7 @@ class ResidualMaps:
     def add(self, residual: np.ndarray, strokes: np.ndarray) -> None:
         """One step's residual wavefront [m] and DM strokes [m]."""
         residual = np.asarray(residual, float)
+        residual = residual - np.sum(self.weights * residual)
         strokes = np.asarray(strokes, float)
         self.steps += 1
         self.residual_sum += residual

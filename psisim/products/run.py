@@ -156,7 +156,7 @@ class Accumulator:
         if "residual" in frame:
             if self.maps is None:
                 self.maps = residual_subspaces.ResidualMaps(
-                    np.size(frame["residual"]), np.size(frame["strokes"])
+                    frame["pupil_weights"], np.size(frame["strokes"])
                 )
             self.maps.add(frame["residual"], frame["strokes"])
         self.last = {key: frame[key] for key in ("time_s", "psf", "coronagraph", "slopes")}
