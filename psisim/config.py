@@ -126,11 +126,10 @@ class SimulationConfig:
     @property
     def tip_tilt_warning(self) -> str | None:
         """Tip/tilt kept in the turbulence, with no tip/tilt loop: the DM loop removes the slopes'
-        means every frame (as in the paper, whose turbulence has none) and corrects tip/tilt only
-        through the uneven slope response at the pupil's edge. Measured on Keck II (3 s, fast
-        engine): 140-400 nm of tip/tilt left of the turbulence's 1,400-2,500 nm, 190-430 nm of
-        residual in all against ~150 nm with it removed. The same holds of vibrations. None when
-        there is no tip/tilt to correct or a tip/tilt loop corrects it."""
+        means every frame (as in the paper, whose turbulence has none) and keeps its commands
+        free of tip/tilt (`psisim.engines.assembly`), so that all of the turbulence's tip/tilt
+        is left (Keck II: 1,400-2,500 nm). The same holds of vibrations. None when there is no
+        tip/tilt to correct or a tip/tilt loop corrects it."""
         vibrating = bool(self.vibrations or self.vibration_spectrum)
         if (self.tip_tilt_removed and not vibrating) or self.tip_tilt_gain > 0:
             return None
@@ -141,8 +140,7 @@ class SimulationConfig:
         )
         return (
             f"{kept} and there is no tip/tilt loop ([tip_tilt]): the DM loop removes the slopes' "
-            "means and corrects tip/tilt only in part (Keck II leaves 140-400 nm of the "
-            "turbulence's)"
+            "means and corrects none of it (Keck II's turbulence has 1,400-2,500 nm)"
         )
 
     @property

@@ -31,8 +31,8 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
   as in the paper; kept, its upper bound, the von Karman Z-tilt of both axes
   (`psidesign.budget.turbulence.tilt_variance`): there is no tip/tilt loop, and the DM loop,
-  which removes the slopes' means, sees tip/tilt only through the uneven response at the pupil's
-  edge (a 3 s Keck II run leaves 140-400 nm of the turbulence's 1,400-2,500 nm).
+  which removes the slopes' means, keeps its commands free of tip/tilt in the simulation (issue
+  29: a DM that made it let it wander unseen), so that the turbulence's tip/tilt stays whole.
 
 The total is the quadrature sum, the Strehl ratio exp(-(2 pi sigma / lambda)^2) (extended
 Marechal approximation), and the total on the primary is half the wavefront error.

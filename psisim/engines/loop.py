@@ -201,6 +201,38 @@ class Loop:
             loop.measure({"centroid": sensor.read(held + mirror + motion, rng)})
             loop.advance()
 
+    def _measure(self, opd: np.ndarray, turbulence, noisy: bool) -> dict:
+        """Every sensor's measurements of the residual ``opd`` (the pyramid shown the options'
+        ``pyramid_view`` of it), with their noise when ``noisy``."""
+        view = self.options.pyramid_view
+        measurements = {}
+        for name, sensor in self.sensors.items():
+            shown = opd if name != "pyramid" or view is None else view(opd, turbulence)
+            measurements |= sensor.measure(shown, self._rng(name) if noisy else None)
+        return measurements
+
+    def settle(self, iterations: int) -> np.ndarray:
+        """The residual wavefront [m] the loop comes to with the disturbances held at the last
+        step's time: its controllers iterate ``iterations`` noiseless frames on them (as if the
+        loop had no delay and all the time it needs), after which their state is put back, so
+        that the run goes on as it would have. For the error breakdown's servo-lag."""
+        kept = [controller.state() for controller in self.controllers]
+        now = self.step_index / self.frame_rate
+        error, turbulence = self._error(now)
+        if self.image_motion is not None:
+            error = error + self.image_motion.wavefront(now)
+        for _ in range(iterations):
+            opd = error + sum(controller.wavefront() for controller in self.controllers)
+            measurements = self._measure(opd, turbulence, noisy=False)
+            for controller in self.controllers:
+                controller.measure(measurements)
+            for controller in self.controllers:
+                controller.advance()
+        settled = error + sum(controller.wavefront() for controller in self.controllers)
+        for controller, state in zip(self.controllers, kept, strict=True):
+            controller.restore(state)
+        return settled
+
     def step(self, timer=_untimed) -> dict:
         """One loop step; returns the telemetry and the science images of the frame, its
         residual wavefront [m] (with the aperture's weights) and the DM's strokes [m]."""
@@ -216,11 +248,7 @@ class Loop:
             opd = error + sum(controller.wavefront() for controller in self.controllers)
         tip_tilt_mas = self.modes.tip_tilt_mas(opd)
         with timer("wfs"):
-            view = self.options.pyramid_view
-            measurements = {}
-            for name, sensor in self.sensors.items():
-                shown = opd if name != "pyramid" or view is None else view(opd, turbulence)
-                measurements |= sensor.measure(shown, self._rng(name))
+            measurements = self._measure(opd, turbulence, noisy=True)
             slopes = measurements["pyramid"]
         with timer("reconstruct"):
             for controller in self.controllers:

@@ -6,23 +6,28 @@ source is switched off in turn and its term is the quadrature difference:
 - **fitting**: the DM's least-squares fit of the turbulence alone, no loop (`DMFit`);
 - **noise**: the run against the same run without photon noise (A^2 - B^2);
 - **aliasing**: without noise, the WFS seeing all of the residual against seeing it without the
-  turbulence's part the DM cannot fit, its out-of-band phase (B^2 - C^2);
-- **servo-lag**: that last run against the same with the turbulence frozen (no wind: the loop's
-  delay costs nothing) (C^2 - D^2);
-- **other**: what the frozen run leaves beyond its own fitting error (D^2 - its fitting^2): the
-  reconstructor's regularisation, the pyramid's nonlinearity, the static aberrations after the
-  loop, the DM's unsensed tip/tilt.
+  turbulence's part the DM cannot fit, its out-of-band phase (B^2 - C^2), the same screens;
+- **servo-lag**: that last run against itself without the loop's delay: at every
+  `SETTLE_EVERY`-th step, the same screens held still and the loop iterated `SETTLE_ITERATIONS`
+  noiseless frames on them (`psisim.engines.loop.Loop.settle`: what a loop with no lag and all the
+  time it needs would leave), then let go on as before (C_s^2 - S^2 over those steps). Only the
+  lag differs: the same screens, the same operating point, the same WFS view; a frozen
+  turbulence then gives none (a property test), and anything that drifts in the run drifts in
+  both (the definition before issue 29 set the run against a frozen screen's, so that a drift
+  that only moving screens made was booked as servo-lag);
+- **other**: what the settled loop leaves beyond the fitting error of the same steps
+  (S^2 - their fitting^2): the reconstructor's regularisation, the pyramid's nonlinearity, the
+  static aberrations after the loop.
 
-The five add in quadrature to the run's residual by construction (the differences telescope) when
-no difference is negative; a negative one (a variant that did worse without its source: the
-sources interact) is reported as 0 and the sum then misses the run's residual, which the output
-keeps beside it (``total_nm`` against ``simulated_nm``). Residuals are piston-removed RMS over the
+The terms add in quadrature to the run's residual up to the sampling of the settled steps when no
+difference is negative; a negative one (a variant that did worse without its source: the sources
+interact) is reported as 0 and the sum then misses the run's residual, which the output keeps
+beside it (``total_nm`` against ``simulated_nm``). Residuals are piston-removed RMS over the
 pupil, averaged in square over the steps after ``burn_in`` of them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -30,6 +35,10 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from psidesign.budget.error_budget import NOISE_TERM
+
+#: Steps between the servo-lag's settled steps, and the frames each is iterated (at gain 0.4,
+#: (1 - 0.4)^12 = 0.2% of a step's error left; an order of magnitude below the terms).
+SETTLE_EVERY, SETTLE_ITERATIONS = 20, 12
 
 #: The terms, in the order the budget lists them, with the budget's term names.
 TERMS = {
@@ -74,11 +83,15 @@ class TurbulenceWatch:
         return residual - self.out_of_band if self.in_band else residual
 
 
-def _variant_residual(loop, watch: TurbulenceWatch, steps: int, burn_in: int, removed: int):
-    """Mean-square residual [m^2] of a loop over its steps after ``burn_in``, and the
-    mean-square of the DM fit's residual of its turbulence over the same steps (its first
-    ``removed`` modes taken out, as the turbulence has them)."""
-    residual, fitting = [], []
+def _variant_residual(
+    loop, watch: TurbulenceWatch, steps: int, burn_in: int, removed: int, settle: bool = False
+) -> dict:
+    """Mean-square residual [m^2] of a loop over its steps after ``burn_in`` (``residual``) and
+    the mean square of the DM fit's residual of its turbulence over them (``fitting``, its first
+    ``removed`` modes taken out, as the turbulence has them); with ``settle``, at every
+    `SETTLE_EVERY`-th of them the run's residual, the settled loop's and the fitting error
+    (``sampled``, ``settled``, ``sampled_fitting``)."""
+    residual, fitting, sampled, settled, sampled_fitting = [], [], [], [], []
     with loop.stepping():
         for index in range(steps):
             frame = loop.step()
@@ -86,7 +99,14 @@ def _variant_residual(loop, watch: TurbulenceWatch, steps: int, burn_in: int, re
                 continue
             residual.append((frame["wfe_nm"] * 1e-9) ** 2)
             fitting.append(loop.modes.mean_square(watch.out_of_band, removed))
-    return float(np.mean(residual)), float(np.mean(fitting))
+            if settle and (index - burn_in) % SETTLE_EVERY == 0:
+                sampled.append(residual[-1])
+                sampled_fitting.append(fitting[-1])
+                settled.append(loop.modes.mean_square(loop.settle(SETTLE_ITERATIONS)))
+    means = {"residual": residual, "fitting": fitting}
+    if settle:
+        means |= {"sampled": sampled, "settled": settled, "sampled_fitting": sampled_fitting}
+    return {name: float(np.mean(values)) for name, values in means.items()}
 
 
 def breakdown(config, store, engine, steps: int, burn_in: int, progress=None) -> dict:
@@ -95,40 +115,38 @@ def breakdown(config, store, engine, steps: int, burn_in: int, progress=None) ->
     quadrature sum (``total_nm``); ``engine`` a `psisim.engines.assembly.EngineKind`."""
     from psisim.engines.loop import LoopOptions
 
-    frozen = dataclasses.replace(config, layers=tuple((c, 0.0, 0.0) for c, _, _ in config.layers))
     removed = 1 if config.tip_tilt_removed else 3  # the turbulence's own modes left out
     fit, variants = None, {}
-    for name, of, photon_noise, in_band in (  # one loop at a time: PSI-Red's are large
-        ("full", config, True, False),
-        ("noiseless", config, False, False),
-        ("in_band", config, False, True),
-        ("frozen", frozen, False, True),
+    for name, photon_noise, in_band in (  # one loop at a time: PSI-Red's are large
+        ("full", True, False),
+        ("noiseless", False, False),
+        ("in_band", False, True),
     ):
         if progress is not None:
             progress(f"variant {name}: {steps} steps")
         watch = TurbulenceWatch(fit, in_band)
         options = LoopOptions(photon_noise=photon_noise, pyramid_view=watch)
-        loop = engine.build(of, store, options=options)
+        loop = engine.build(config, store, options=options)
         if fit is None:  # the first loop's DM, the same in every variant
             watch.fit = fit = DMFit(loop.deformable_mirror.influence, loop.modes.weights)
-        variants[name] = _variant_residual(loop, watch, steps, burn_in, removed)
+        variants[name] = _variant_residual(
+            loop, watch, steps, burn_in, removed, settle=name == "in_band"
+        )
         del loop
 
     def difference(high, low):
         return math.sqrt(max(high - low, 0.0)) * 1e9
 
-    full, noiseless, in_band, still = (
-        variants[n] for n in ("full", "noiseless", "in_band", "frozen")
-    )
+    full, noiseless, in_band = (variants[n] for n in ("full", "noiseless", "in_band"))
     terms = {
-        "fitting_nm": math.sqrt(full[1]) * 1e9,
-        "servo_lag_nm": difference(in_band[0], still[0]),
-        "aliasing_nm": difference(noiseless[0], in_band[0]),
-        "noise_nm": difference(full[0], noiseless[0]),
-        "other_nm": difference(still[0], still[1]),
+        "fitting_nm": math.sqrt(full["fitting"]) * 1e9,
+        "servo_lag_nm": difference(in_band["sampled"], in_band["settled"]),
+        "aliasing_nm": difference(noiseless["residual"], in_band["residual"]),
+        "noise_nm": difference(full["residual"], noiseless["residual"]),
+        "other_nm": difference(in_band["settled"], in_band["sampled_fitting"]),
     }
     terms["total_nm"] = math.sqrt(sum(value**2 for value in terms.values()))
-    terms["simulated_nm"] = math.sqrt(full[0]) * 1e9
+    terms["simulated_nm"] = math.sqrt(full["residual"]) * 1e9
     return terms
 
 

@@ -1,6 +1,8 @@
-"""Fixed-seed runs give the same telemetry and FITS data as the engines did before the loop of
-components (issue 28): hash for hash on the processor that recorded them, to a tolerance on any
-other (a closed loop's round-off follows its processor's FFT and BLAS paths)."""
+"""Fixed-seed runs give the same telemetry and FITS data as when they were recorded (issue 28,
+the loop of components; recorded again in issue 29, where the DM's commands were made free of
+tip/tilt and the residual's subspaces and maps were added: a change of the physics on purpose):
+hash for hash on the processor that recorded them, to a tolerance on any other (a closed loop's
+round-off follows its processor's FFT and BLAS paths)."""
 
 import hashlib
 import json

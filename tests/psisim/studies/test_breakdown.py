@@ -85,6 +85,58 @@ def test_the_breakdown_adds_up_to_the_run_and_stands_beside_the_budget(small_bre
     assert result["fitting_nm"] > result["noise_nm"]  # a bright star: noise is the least
 
 
+@pytest.fixture(scope="module")
+def breakdowns(tmp_path_factory):
+    """Breakdowns of the small Keck II (0.5 s, 0.1 s burn-in, seed 1) in 20 m/s wind at gains
+    0.2, 0.4 and 0.6, its screens frozen, and at H = 9 and 10.5 (four times fewer photons):
+    about 75 s, one calibration."""
+    import dataclasses
+
+    from psisim.studies.breakdown import breakdown
+
+    store = CalibrationStore(tmp_path_factory.mktemp("calibration"))
+
+    def of(*overrides, frozen=False):
+        system, scenario = _definition([*SMALL, *overrides])
+        config = dataclasses.replace(simulation_config(system, scenario, 0.5), seed=1)
+        if frozen:
+            layers = tuple((share, 0.0, 0.0) for share, _, _ in config.layers)
+            config = dataclasses.replace(config, layers=layers)
+        return breakdown(config, store, fast.KIND, 500, 100)
+
+    wind = "scenario.atmosphere.wind_speed=20 m/s"
+    return {
+        "frozen": of(wind, frozen=True),
+        "gain 0.4": of(wind),
+        "gain 0.2": of(wind, "loop.gain=0.2"),
+        "gain 0.6": of(wind, "loop.gain=0.6"),
+        "H 9": of("scenario.guide_star.magnitude=9"),
+        "H 10.5": of("scenario.guide_star.magnitude=10.5"),
+    }
+
+
+def test_servo_lag_is_the_lag_alone(breakdowns):
+    """Servo-lag is the run against itself settled at the same screens (issue 29): frozen
+    screens give none (measured 0.0, 0.4 and 0.6 nm against 38-42 nm moving, seeds 1-3), and
+    it grows as the gain falls (0.6, 0.4, 0.2: 24, 38, 76 nm; 25-27, 38-42, 75-84 over seeds
+    1-3), where the fitting error stays the same."""
+    moving = breakdowns["gain 0.4"]["servo_lag_nm"]
+    assert breakdowns["frozen"]["servo_lag_nm"] < 0.1 * moving
+    lags = [breakdowns[f"gain {g}"]["servo_lag_nm"] for g in ("0.6", "0.4", "0.2")]
+    assert lags[0] < lags[1] < lags[2] and lags[2] > 2 * lags[0]
+    fitting = {breakdowns[f"gain {g}"]["fitting_nm"] for g in ("0.6", "0.4", "0.2")}
+    assert len(fitting) == 1  # the same screens
+
+
+def test_photon_noise_scales_with_the_flux(breakdowns):
+    """Four times fewer photons double the photon noise's term (measured 1.98, 1.92 and 2.26,
+    seeds 1-3), the other terms unchanged (the same screens and loop without noise)."""
+    bright, faint = breakdowns["H 9"], breakdowns["H 10.5"]
+    assert faint["noise_nm"] / bright["noise_nm"] == pytest.approx(2.0, rel=0.2)
+    for term in ("fitting_nm", "servo_lag_nm", "aliasing_nm", "other_nm"):
+        assert faint[term] == pytest.approx(bright[term], rel=1e-9)
+
+
 def test_a_burn_in_longer_than_the_run_is_refused(small_breakdown, capsys):
     args = [a if a != "0.1" else "0.5" for a in small_breakdown]
     assert main(args) == 2
