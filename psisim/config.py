@@ -77,6 +77,7 @@ class SimulationConfig:
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
     petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
     valid_actuator_fraction: float = 0.0  # below it an actuator is slaved (0: all driven)
+    dm_tip_tilt_filtered: bool = True  # the DM's commands kept free of tip/tilt
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
     tip_tilt_delay_frames: int = 1  # in the tip/tilt loop's own frames
     tip_tilt_sensor: str = "pyramid"  # the pyramid's mean slopes, or "separate" (a centroid)
@@ -215,6 +216,7 @@ _ADDED_FIELDS = {
     "pyramid_faces": 4,
     "petal_gain": None,
     "valid_actuator_fraction": 0.0,
+    "dm_tip_tilt_filtered": False,
     "tip_tilt_gain": 0.0,
     "tip_tilt_delay_frames": 1,
     "tip_tilt_sensor": "pyramid",
@@ -309,6 +311,7 @@ def simulation_config(
         gain=loop.gain,
         petal_gain=system.control.petal_gain,
         valid_actuator_fraction=system.control.valid_actuator_fraction,
+        dm_tip_tilt_filtered=system.control.dm_tip_tilt_filtered,
         delay_frames=loop.delay_frames,
         science_wavelength=float(system.science.wavelength.to_value(u.m)),
         guide_star_magnitude=scenario.guide_star.magnitude,
@@ -455,8 +458,10 @@ def run_definition(record: dict, config: SimulationConfig):
 
 
 def config_from_dict(document: dict) -> SimulationConfig:
-    """Rebuild a configuration from `SimulationConfig.to_dict` (JSON turned its tuples to lists)."""
-    document = dict(document)
+    """Rebuild a configuration from `SimulationConfig.to_dict` (JSON turned its tuples to lists);
+    a field added since it was written takes the value the runs before it had
+    (`_ADDED_FIELDS`), not today's default."""
+    document = _ADDED_FIELDS | dict(document)
     for key in ("layers", "vibrations", "vibration_spectrum"):
         if key in document:
             document[key] = tuple(tuple(row) for row in document[key])

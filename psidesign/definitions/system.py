@@ -148,6 +148,10 @@ class Control:
     #: The integrator's gain on the petal modes (the pistons of the pupil fragments between the
     #: spiders, tip/tilt removed), set in the reconstructor; absent: the loop's ``gain``.
     petal_gain: float | None = spec("ratio", None)
+    #: Keep the DM's commands free of tip/tilt, which its slopes (their means removed) do not
+    #: measure; false: as before issue 29, only beside a tip/tilt loop (the DM's tip/tilt then
+    #: wanders unseen).
+    dm_tip_tilt_filtered: bool = spec("flag", True)
 
 
 @dataclass(frozen=True)

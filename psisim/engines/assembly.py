@@ -220,16 +220,20 @@ def _modal_factors(config, parts: Parts, matrix: np.ndarray) -> None:
     free to make tip/tilt leaks it from every command and lets it wander, unseen (measured in
     PSI-Red at its defaults, 3 s: 40-140 nm of tip/tilt in the residual, per quarter second,
     from turbulence without any; the loop read 2% of it). Tip/tilt is the tip/tilt mirror's,
-    when there is one, or the turbulence's to keep.
+    when there is one, or the turbulence's to keep. ``control.dm_tip_tilt_filtered = false``
+    (the runs before issue 29) filters it only beside a tip/tilt loop.
     """
-    shapes = list(parts.modes.tip_tilt)
-    factors = [0.0, 0.0]
+    shapes, factors = [], []
+    if config.dm_tip_tilt_filtered or config.tip_tilt_gain > 0:
+        shapes += list(parts.modes.tip_tilt)
+        factors += [0.0, 0.0]
     if config.petal_gain is not None:
         fragments = pupils.pupil_fragments(config, parts.grid, parts.aperture)
         petals = petal_modes(fragments, parts.modes)
         shapes += list(petals)
         factors += [config.petal_gain / config.gain] * len(petals)
-    scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
+    if shapes:
+        scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
 
 
 def tip_tilt_reconstructor(optics, estimator, mirror: TipTiltMirror, probe: float) -> np.ndarray:
