@@ -145,7 +145,8 @@ def test_text_from_the_definition_is_escaped():
 def test_a_run_section_shows_the_run_against_its_budget(run_report, small_keck_run):
     document = _Document(run_report.read_text())
     assert document.sections == [*SECTIONS[:-1], "run-1", "provenance"]
-    assert len(document.images) == 3 + 3  # telemetry, snapshot, contrast
+    # telemetry, snapshot, where the residual lives, its maps, contrast
+    assert len(document.images) == 3 + 5
     images = read_run_images(small_keck_run)
     curve = exposure_contrast(images, sum_exposures(images))
     table = document.table(caption_start="Contrast of 1 exposure of 2 s")
@@ -240,7 +241,7 @@ def test_headless_chromium_renders_the_report(run_report, tmp_path):
     finally:
         browser.quit()
     assert errors == []
-    assert len(images) == 6 and all(done and w > 100 and h > 100 for done, w, h in images)
+    assert len(images) == 8 and all(done and w > 100 and h > 100 for done, w, h in images)
     assert sections == [*SECTIONS[:-1], "run-1", "provenance"]
     assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -195,9 +195,12 @@ def test_the_dm_leaves_tip_tilt_to_the_tip_tilt_mirror(tmp_path):
     tip_tilt = loop.modes.tip_tilt @ (weights * dm)
     # float32 round-off: 0.004 and 0.008 nm measured of a 100 nm surface
     assert np.all(np.abs(tip_tilt) < 1e-3 * np.sqrt(np.sum(weights * dm**2)))
-    alone, _ = _run(overrides, store, steps=100)  # without the tip/tilt loop the DM takes some
-    dm = alone.controllers[0].wavefront()
-    assert np.max(np.abs(alone.modes.tip_tilt @ (alone.modes.weights * dm))) > 1e-9  # > 1 nm
+    # Without the tip/tilt loop the DM's commands are still kept free of it (issue 29); left
+    # free of the filter, as before, the DM takes some through the slopes' uneven response.
+    for filtered, bound in (("true", lambda t: t < 1e-3 * 1e-7), ("false", lambda t: t > 1e-9)):
+        alone, _ = _run([*overrides, f"control.dm_tip_tilt_filtered={filtered}"], store, steps=100)
+        dm = alone.controllers[0].wavefront()
+        assert bound(np.max(np.abs(alone.modes.tip_tilt @ (alone.modes.weights * dm)))), filtered
 
 
 def test_the_simulated_tip_tilt_noise_is_the_budget_s(tmp_path):
@@ -283,7 +286,8 @@ def test_a_run_with_image_motion_shows_its_tip_tilt_and_its_contrast_against_ano
     section = json.loads((run / "report" / "section.json").read_text())
     files = {figure["file"] for figure in section["figures"]}
     assert {"report/tip_tilt.png", "report/against.png"} <= files
-    tip_tilt, against = section["tables"]
+    where, tip_tilt, against = section["tables"]
+    assert where["title"].startswith("Where the residual lives")
     line = tip_tilt["columns"]["quantity"][0]
     assert line.startswith("29 Hz line, 4 mas in")
     expected = 4 * math.sqrt(control_loop.rejection(29.0, 1000.0, 0.5, 1))

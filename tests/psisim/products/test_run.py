@@ -29,6 +29,7 @@ from psisim.control.calibration import CalibrationStore
 from psisim.control.controllers import Integrator
 from psisim.engines import reference
 from psisim.engines.loop import LoopOptions
+from psisim.optics.pupil_modes import remove_modes
 
 SMALL = ["dm.actuators_across=12", "wfs.pupil_px=24", "wfs.modulation_steps=8"]
 NO_TURBULENCE = [
@@ -57,6 +58,8 @@ def test_loop_converges_on_a_static_aberration_the_dm_can_make(store):
     parts = reference.parts(_config(overrides))
     influence = parts.mirror.influence
     shape = influence @ np.random.default_rng(3).normal(size=influence.shape[1])
+    # Less its tip/tilt, which the DM's slopes do not measure and its commands leave out.
+    shape = remove_modes(shape, parts.modes.basis, parts.modes.weights)
     inside = np.asarray(parts.aperture) > 0.5
     shape *= 400e-9 / np.std(shape[inside])  # 400 nm RMS of wavefront
     loop = _loop(store, overrides, options=LoopOptions(static_wavefront=shape))
@@ -74,9 +77,12 @@ def test_loop_corrects_a_static_power_law_screen(store):
     ]
     loop = _loop(store, [*NO_TURBULENCE, *aberration])
     frames = [loop.step() for _ in range(60)]
-    # What is left is what 12 actuators cannot fit on the segmented pupil.
-    assert frames[-1]["wfe_nm"] < frames[0]["wfe_nm"] / 2.5
-    assert frames[-1]["strehl"] > frames[0]["strehl"] + 0.3
+    # What is left is what 12 actuators cannot fit on the segmented pupil, and the screen's
+    # tip/tilt, which the DM's commands leave out (its slopes do not measure it).
+    first, last = (loop.modes.mean_square(f["residual"], removed=3) for f in frames[::59])
+    assert np.sqrt(last) < np.sqrt(first) / 2.5
+    # Measured 0.60 to 0.88, the screen's tip/tilt left (deterministic: no turbulence, H = 0).
+    assert frames[-1]["strehl"] > frames[0]["strehl"] + 0.25
 
 
 def test_no_error_at_all_gives_a_perfect_strehl(store):
@@ -262,8 +268,10 @@ def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
 def test_the_pyramid_faces_are_simulated_and_keyed():
     # A 3-sided run is its own configuration and calibration, never the 4-sided one's; the
     # field's default (and the tip/tilt loop's, added later) leaves the hashes of runs made
-    # before they were added as they were.
-    four, three = (_config([f"wfs.pyramid_faces={n}"]) for n in (4, 3))
+    # before they were added as they were; the DM's tip/tilt filter (issue 29) is new physics,
+    # so only a run without it hashes as those runs did.
+    unfiltered = "control.dm_tip_tilt_filtered=false"
+    four, three = (_config([f"wfs.pyramid_faces={n}", unfiltered]) for n in (4, 3))
     assert (four.pyramid_faces, three.pyramid_faces) == (4, 3)
     assert three.config_hash != four.config_hash
     assert three.calibration_key != four.calibration_key
@@ -282,7 +290,11 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "wfs_read_noise",
         "wfs_dark_electrons",
         "wfs_background_photons",
+        "petal_gain",
+        "valid_actuator_fraction",
+        "dm_tip_tilt_filtered",
     )
+    assert _config().config_hash != four.config_hash  # the filter changes the hash
     before = {k: v for k, v in four.to_dict().items() if k not in added}
     assert (
         four.config_hash
