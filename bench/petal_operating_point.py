@@ -25,27 +25,8 @@ from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, default_store_path
 from psisim.engines import fast
 from psisim.optics import pupils
+from psisim.optics.pupil_modes import petal_modes
 from psisim.studies.breakdown import DMFit
-
-
-def probes_of_petals(probes: dict) -> np.ndarray:
-    return np.array([shape for name, shape in probes.items() if name.startswith("petal")])
-
-
-def _orthonormal(shapes, weights, removed):
-    """``shapes`` orthonormal over ``weights`` and to the ``removed`` modes (piston, tip and
-    tilt), dependent ones dropped."""
-    basis = [m for m in removed]
-    kept = []
-    for shape in shapes:
-        for _ in range(2):
-            for previous in basis:
-                shape = shape - np.sum(weights * shape * previous) * previous
-        norm = np.sqrt(np.sum(weights * shape**2))
-        if norm > 1e-6:
-            basis.append(shape / norm)
-            kept.append(shape / norm)
-    return np.array(kept)
 
 
 def main() -> None:
@@ -73,7 +54,8 @@ def main() -> None:
     mirror = loop.deformable_mirror
     influence = mirror.influence.tocsc()
     grid = loop.subspaces.grid
-    fragments = pupils.pupil_fragments(config, grid, np.asarray(weights) > 0).toarray()
+    aperture = np.asarray(weights) > 0
+    fragments = pupils.pupil_fragments(config, grid, aperture).toarray()
     normal = (influence.T @ scipy.sparse.diags(weights) @ influence).tocsc()
     solve = scipy.sparse.linalg.factorized(normal)
 
@@ -116,7 +98,7 @@ def main() -> None:
         )
         # What the loop reads as petals from a residual that has none: the petal signal of the
         # residual with its petal modes taken out, of its part the DM can make and of the rest.
-        petal_basis = _orthonormal(probes_of_petals(probes), weights, loop.modes.basis)
+        petal_basis = petal_modes(fragments, loop.modes)
         mirror_fit = DMFit(influence, weights)
 
         def nm(wavefront):

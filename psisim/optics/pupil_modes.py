@@ -83,21 +83,28 @@ class PupilModes:
         return math.sqrt(self.mean_square(wavefront))
 
 
-def petal_modes(fragments, modes: PupilModes) -> np.ndarray:
-    """The petal modes: the pistons of the pupil's fragments (``fragments``, pixels x
-    fragments, `psisim.optics.pupils.pupil_fragments`) made orthonormal over the aperture's
-    weights and orthogonal to piston, tip and tilt (Gram-Schmidt, twice for accuracy; a
-    fragment's piston that the others' already span is dropped: six fragments give five modes),
-    shape (modes, pixels)."""
-    weights = modes.weights
-    basis, petals = list(modes.basis), []
-    for column in np.asarray(fragments.toarray() if hasattr(fragments, "toarray") else fragments).T:
-        shape = (column > 0).astype(float)
+def orthonormalised(shapes, weights: np.ndarray, against=()) -> np.ndarray:
+    """The rows of ``shapes`` made orthonormal over ``weights`` and to the orthonormal rows
+    ``against`` (Gram-Schmidt, twice for accuracy); a shape the earlier ones already span is
+    dropped. Shape (kept, pixels)."""
+    basis, kept = list(against), []
+    for shape in shapes:
         for _ in range(2):
             for previous in basis:
                 shape = shape - np.sum(weights * shape * previous) * previous
         norm = math.sqrt(np.sum(weights * shape * shape))
         if norm > 1e-6:
             basis.append(shape / norm)
-            petals.append(shape / norm)
-    return np.array(petals)
+            kept.append(shape / norm)
+    return np.array(kept)
+
+
+def petal_modes(fragments, modes: PupilModes) -> np.ndarray:
+    """The petal modes: the pistons of the pupil's fragments (``fragments``, pixels x
+    fragments, `psisim.optics.pupils.pupil_fragments`) made orthonormal over the aperture's
+    weights and orthogonal to piston, tip and tilt (`orthonormalised`; a fragment's piston that
+    the others' already span is dropped: six fragments give five modes), shape (modes,
+    pixels)."""
+    columns = np.asarray(fragments.toarray() if hasattr(fragments, "toarray") else fragments).T
+    shapes = [(column > 0).astype(float) for column in columns]
+    return orthonormalised(shapes, modes.weights, modes.basis)

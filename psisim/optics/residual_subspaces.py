@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse
 
 from psisim.optics import pupils
-from psisim.optics.pupil_modes import petal_modes
+from psisim.optics.pupil_modes import orthonormalised, petal_modes
 
 #: The telemetry columns, in the order they are kept.
 COLUMNS = (
@@ -52,17 +52,6 @@ COLUMNS = (
 BANDS = ("band_lowest_nm", "band_low_nm", "band_high_nm", "band_beyond_dm_nm", "band_beyond_wfs_nm")
 #: The highest Noll index of the low orders (radial order 5).
 LOW_ORDER_NOLL = 21
-
-
-def _orthonormal(vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Rows of ``vectors`` made orthonormal over ``weights`` (Gram-Schmidt, twice for accuracy)."""
-    basis = []
-    for vector in vectors:
-        for _ in range(2):
-            for previous in basis:
-                vector = vector - np.sum(weights * vector * previous) * previous
-        basis.append(vector / math.sqrt(np.sum(weights * vector * vector)))
-    return np.array(basis)
 
 
 def _piston_rms_squared(regions: scipy.sparse.csr_matrix, weights, wavefront) -> float:
@@ -104,7 +93,7 @@ class ResidualSubspaces:
         self.edge, self.spider = np.asarray(edge, bool), np.asarray(spider, bool)
         diameter = float(np.ptp(grid.x) + grid.delta[0])
         zernikes = hcipy.make_zernike_basis(LOW_ORDER_NOLL, diameter, grid, starting_mode=1)
-        low = _orthonormal(np.asarray(zernikes.transformation_matrix).T, self.weights)
+        low = orthonormalised(np.asarray(zernikes.transformation_matrix).T, self.weights)
         self.low_orders = low[3:]  # Noll 4-21, orthogonal to piston, tip and tilt
         self.shape = tuple(grid.shape)
         across = self.shape[0]
