@@ -78,6 +78,10 @@ class SimulationConfig:
     petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
     valid_actuator_fraction: float = 0.0  # below it an actuator is slaved (0: all driven)
     dm_tip_tilt_filtered: bool = True  # the DM's commands kept free of tip/tilt
+    basis: str = "zonal"  # the reconstructor's: "zonal" or "modal" (the DM's eigenmodes)
+    modal_cutoff: float = 1.0  # share of the DM's eigenmodes kept (basis "modal")
+    modal_sensitivity_threshold: float = 0.0  # least response kept, of the median (basis "modal")
+    modal_gains: str = "constant"  # or "optimised": each DM mode's gain from the loop's telemetry
     tip_tilt_gain: float = 0.0  # gain of the tip/tilt mirror's loop; 0: no tip/tilt loop
     tip_tilt_delay_frames: int = 1  # in the tip/tilt loop's own frames
     tip_tilt_sensor: str = "pyramid"  # the pyramid's mean slopes, or "separate" (a centroid)
@@ -203,6 +207,9 @@ class SimulationConfig:
             "probe_fraction",
             "rcond",
             "valid_actuator_fraction",
+            "basis",
+            "modal_cutoff",
+            "modal_sensitivity_threshold",
             "optics_oversampling",
             "interaction",
             "pyramid_faces",
@@ -217,6 +224,10 @@ _ADDED_FIELDS = {
     "petal_gain": None,
     "valid_actuator_fraction": 0.0,
     "dm_tip_tilt_filtered": False,
+    "basis": "zonal",
+    "modal_cutoff": 1.0,
+    "modal_sensitivity_threshold": 0.0,
+    "modal_gains": "constant",
     "tip_tilt_gain": 0.0,
     "tip_tilt_delay_frames": 1,
     "tip_tilt_sensor": "pyramid",
@@ -312,6 +323,10 @@ def simulation_config(
         petal_gain=system.control.petal_gain,
         valid_actuator_fraction=system.control.valid_actuator_fraction,
         dm_tip_tilt_filtered=system.control.dm_tip_tilt_filtered,
+        basis=system.control.basis,
+        modal_cutoff=system.control.modal_cutoff,
+        modal_sensitivity_threshold=system.control.modal_sensitivity_threshold,
+        modal_gains=system.control.modal_gains,
         delay_frames=loop.delay_frames,
         science_wavelength=float(system.science.wavelength.to_value(u.m)),
         guide_star_magnitude=scenario.guide_star.magnitude,

@@ -152,6 +152,20 @@ class Control:
     #: measure; false: as before issue 29, only beside a tip/tilt loop (the DM's tip/tilt then
     #: wanders unseen).
     dm_tip_tilt_filtered: bool = spec("flag", True)
+    #: ``zonal``: the Tikhonov inverse over the actuators; ``modal``: over the DM's eigenmodes on
+    #: the aperture, filtered (`psisim.control.modal_reconstructor`).
+    basis: str = spec("text", "zonal", choices=("zonal", "modal"))
+    #: With ``basis = "modal"``: the share of the DM's eigenmodes kept, lowest spatial
+    #: frequencies first (waffle and the patterns of barely illuminated actuators come last).
+    modal_cutoff: float = spec("fraction", 1.0)
+    #: With ``basis = "modal"``: modes whose WFS response is below this share of the median
+    #: response of those within the cutoff are not controlled.
+    modal_sensitivity_threshold: float = spec("fraction", 0.0)
+    #: ``constant``: every mode at the loop's gain (the petal modes at ``petal_gain``);
+    #: ``optimised``: each of the DM's eigenmodes at the gain that minimises its residual and
+    #: noise, from the loop's own telemetry before the run (Gendron & Lena's modal gain
+    #: optimisation, `psisim.control.modal_gain_optimisation`).
+    modal_gains: str = spec("text", "constant", choices=("constant", "optimised"))
 
 
 @dataclass(frozen=True)
@@ -504,6 +518,22 @@ def _check_consistency(system: System) -> None:
             f"{system.source}: [wfs.detector] excess_noise_factor = "
             f"{detector.excess_noise_factor:g}: an avalanche adds noise, expected 1 or more"
         )
+    control = system.control
+    if control.basis == "zonal" and (control.modal_cutoff, control.modal_sensitivity_threshold) != (
+        1.0,
+        0.0,
+    ):
+        raise DesignError(
+            f"{system.source}: [control] modal_cutoff and modal_sensitivity_threshold choose "
+            'modes: they need basis = "modal"'
+        )
+    if control.modal_gains == "optimised" and control.petal_gain is not None:
+        raise DesignError(
+            f'{system.source}: [control] modal_gains = "optimised" sets every mode\'s gain: '
+            "leave petal_gain out"
+        )
+    if control.modal_cutoff == 0:
+        raise DesignError(f"{system.source}: [control] modal_cutoff = 0: no mode is controlled")
     tip_tilt = system.tip_tilt
     if tip_tilt is not None:
         own = ("wavelength", "band", "throughput")

@@ -8,18 +8,27 @@ the calibration's interaction columns; the loop, its seeding and its controllers
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
 
+import hcipy
 import numpy as np
 
 from psidesign.errors import DesignError
 from psisim.config import SimulationConfig, available_memory_bytes
 from psisim.control.calibration import CalibrationStore, calibrate, push_pull_columns
 from psisim.control.controllers import Integrator
+from psisim.control.modal_gain_optimisation import optimal_gains, pseudo_open_loop
 from psisim.control.modal_gains import scale_modes
+from psisim.control.modal_reconstructor import (
+    dm_eigenmodes,
+    modal_inverse,
+    mode_coefficients,
+    scale_dm_modes,
+)
 from psisim.disturbances.aberrations import Aberrations, StaticErrors, StaticWavefront
 from psisim.disturbances.atmosphere import Turbulence
 from psisim.disturbances.vibrations import ImageMotion, Vibrations
@@ -45,7 +54,13 @@ STREAMS = ("pyramid noise", "aberrations", "vibrations", "centroid noise")
 #: The reconstructor's own choices at the values the interaction matrix's store key is made
 #: with (the matrix does not depend on them; matrices stored before the choices were made
 #: keep their keys).
-INTERACTION_KEY_CHOICES = {"rcond": 1e-3, "valid_actuator_fraction": 0.0}
+INTERACTION_KEY_CHOICES = {
+    "rcond": 1e-3,
+    "valid_actuator_fraction": 0.0,
+    "basis": "zonal",
+    "modal_cutoff": 1.0,
+    "modal_sensitivity_threshold": 0.0,
+}
 
 
 def store_key(name: str, config: SimulationConfig, method: str) -> str:
@@ -209,7 +224,7 @@ def pupil_of(config: SimulationConfig):
     return grid, aperture, PupilModes(grid, aperture)
 
 
-def _modal_factors(config, parts: Parts, matrix: np.ndarray) -> None:
+def _modal_factors(config, parts: Parts, matrix: np.ndarray, petals: bool = True) -> None:
     """The DM's reconstructor, in place: its commands kept free of tip and tilt, and the petal
     modes given their own gain when ``config.petal_gain`` is set
     (`psisim.control.modal_gains.scale_modes`, all in one: the modes' patterns are made
@@ -227,13 +242,60 @@ def _modal_factors(config, parts: Parts, matrix: np.ndarray) -> None:
     if config.dm_tip_tilt_filtered or config.tip_tilt_gain > 0:
         shapes += list(parts.modes.tip_tilt)
         factors += [0.0, 0.0]
-    if config.petal_gain is not None:
+    if petals and config.petal_gain is not None:
         fragments = pupils.pupil_fragments(config, parts.grid, parts.aperture)
         petals = petal_modes(fragments, parts.modes)
         shapes += list(petals)
         factors += [config.petal_gain / config.gain] * len(petals)
     if shapes:
         scale_modes(matrix, parts.mirror.influence, parts.modes.weights, np.array(shapes), factors)
+
+
+#: Gendron & Lena's gains from the loop's own telemetry: frames to close the loop at the
+#: constant gain, then frames recorded (four of Welch's 256-frame segments, half overlapping).
+GAIN_OPTIMISATION_FRAMES = (250, 1024)
+
+
+def _optimise_modal_gains(config, parts: Parts, loop: Loop, matrix: np.ndarray):
+    """Each of the DM's eigenmodes given its optimal gain, in ``matrix`` and in the loop's
+    reconstructor (`psisim.control.modal_gain_optimisation`), from `GAIN_OPTIMISATION_FRAMES`
+    of the loop's own frames, which are then undone: the run starts at t = 0 as it would
+    have, on the turbulence the gains were measured on (its first 1.3 s). Returns the table of
+    the modes' gains for the run's products."""
+    from astropy.table import Table
+
+    modes, eigenvalues = dm_eigenmodes(parts.mirror.influence, parts.modes.weights)
+    controller = loop.controllers[0]
+    start = copy.deepcopy(loop.state())
+    settle, record = GAIN_OPTIMISATION_FRAMES
+    measured, acting = [], []
+    with loop.stepping():
+        for index in range(settle + record):
+            commands = np.array(controller.commands)
+            slopes = loop.step()["slopes"]
+            if index >= settle:  # what the reconstructor reads: the commands the DM would need
+                measured.append(controller.reconstructor @ slopes.astype(controller.dtype))
+                acting.append(commands)
+    loop.restore(start)
+    coefficients = mode_coefficients(modes, eigenvalues)
+    sequences = pseudo_open_loop(
+        (coefficients @ np.array(measured).T).T, (coefficients @ np.array(acting).T).T
+    )
+    gains, costs = optimal_gains(sequences, config.frame_rate, config.delay_frames)
+    scale_dm_modes(matrix, modes, eigenvalues, gains / config.gain)
+    _modal_factors(config, parts, matrix, petals=False)  # tip/tilt filtered again
+    controller.reconstructor = (
+        parts.loop_reconstructor(matrix) if parts.loop_reconstructor else matrix
+    )
+    # Mode coefficients are of 1 m RMS of surface: the wavefront is twice it.
+    return Table(
+        {
+            "mode": np.arange(len(gains)),
+            "gain": gains,
+            "pseudo_open_loop_nm": 2e9 * np.std(sequences, axis=0),
+            "closed_loop_nm": 2e9 * np.sqrt(costs),
+        }
+    )
 
 
 def tip_tilt_reconstructor(optics, estimator, mirror: TipTiltMirror, probe: float) -> np.ndarray:
@@ -273,6 +335,24 @@ def slaving_of(config, parts: Parts):
     return slaving_matrix(cells, valid, config.actuators_across)
 
 
+def inverse_of(config, parts: Parts, slaving):
+    """The reconstructor's inverse of the (driven actuators') interaction matrix,
+    ``inverse(matrix, rcond)``: the engine's Tikhonov inverse (``basis = "zonal"``) or the
+    modal one over the driven actuators' eigenmodes on the aperture (``"modal"``,
+    `psisim.control.modal_reconstructor`; the modes made only when the matrix is inverted)."""
+    invert = parts.inverse or hcipy.inverse_tikhonov
+    if config.basis == "zonal":
+        return invert
+    influence = parts.mirror.influence if slaving is None else parts.mirror.influence @ slaving
+
+    def modal(matrix, rcond):
+        modes, _ = dm_eigenmodes(influence, parts.modes.weights)
+        cutoff, threshold = config.modal_cutoff, config.modal_sensitivity_threshold
+        return modal_inverse(matrix, modes, rcond, cutoff, threshold, invert)
+
+    return modal
+
+
 def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
     """The DM's reconstructor (the estimator's reference slopes set) and its `Calibration`."""
     estimator, mirror, frames = parts.estimator, parts.mirror, calibration_frames(parts)
@@ -296,7 +376,7 @@ def _calibrated(config, parts: Parts, store, progress, calibrated: bool):
             batches=calibrator.batches,
             interaction_key=interaction_store_key(parts.name, config, calibrator.method),
             slaving=slaving,
-            inverse=parts.inverse,
+            inverse=inverse_of(config, parts, slaving),
             progress=progress,
         )
     else:  # for timing only: a reconstructor of the right shape, all zeros
@@ -387,7 +467,7 @@ def assemble(
     segments = pupils.segment_matrix(config, parts.grid)
     disturbances = _disturbances(config, parts, layer_seeds, streams, options, segments)
     vibrations = Vibrations.of(config, np.random.default_rng(streams["vibrations"]))
-    return Loop(
+    loop = Loop(
         frame_rate=config.frame_rate,
         modes=parts.modes,
         disturbances=disturbances,
@@ -404,3 +484,6 @@ def assemble(
         options=options,
         subspaces=ResidualSubspaces.of(config, parts.grid, parts.aperture, parts.modes, segments),
     )
+    if config.modal_gains == "optimised" and calibrated:
+        loop.modal_gains = _optimise_modal_gains(config, parts, loop, matrix)
+    return loop

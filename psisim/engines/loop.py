@@ -152,6 +152,8 @@ class Loop:
         self.deformable_mirror, self.tip_tilt_mirror = deformable_mirror, tip_tilt_mirror
         self.calibration, self.options = calibration, options or LoopOptions()
         self.subspaces = subspaces
+        #: Each DM mode's gain when they were optimised (`psisim.engines.assembly`), a table.
+        self.modal_gains = None
         self._noise = dict(noise)
         self._stepping = stepping
         self._substeps = substeps

@@ -14,6 +14,9 @@ The folder holds
 - ``residual_maps.fits``: the residual's temporal RMS about its mean at each pupil pixel
   (primary) and its temporal mean (``MEAN``), and each DM actuator's RMS and peak stroke
   (``STROKE_RMS``, ``STROKE_PEAK``) on the DM's square grid, all in nm;
+- ``modal_gains.ecsv``, with ``[control] modal_gains = "optimised"``: each DM eigenmode's
+  optimised gain, its pseudo-open-loop RMS and its closed-loop measurement RMS at that gain (nm
+  of wavefront; `psisim.control.modal_gain_optimisation`);
 - ``psf.fits`` and ``coronagraph.fits``: one plane per simulated second (the sum of that second's
   frames; a last, shorter plane when the duration is not a whole number of seconds), in units of
   the peak of the unaberrated PSF per frame, with the unaberrated PSF in an extension;
@@ -596,6 +599,11 @@ class Run:
             camera,
             "coronagraphic image",
         )
+        if loop.modal_gains is not None:
+            write_atomically(
+                self.folder / "modal_gains.ecsv",
+                lambda tmp: loop.modal_gains.write(tmp, format="ascii.ecsv", overwrite=True),
+            )
         if accumulator.maps is not None and loop.subspaces is not None:
             _write_maps(self.folder / "residual_maps.fits", accumulator.maps, loop, config)
         _write_snapshot(

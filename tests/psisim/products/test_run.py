@@ -265,6 +265,17 @@ def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
     assert np.array_equal(one.controllers[0].commands, kept["commands"])
 
 
+def test_the_modal_reconstructor_is_its_own_calibration_of_the_same_interaction_matrix():
+    from psisim.engines.assembly import interaction_store_key
+
+    zonal = _config()
+    modal = _config(["control.basis=modal", "control.modal_cutoff=0.9"])
+    assert modal.calibration_key != zonal.calibration_key
+    assert interaction_store_key("fast", modal, "push-pull") == interaction_store_key(
+        "fast", zonal, "push-pull"
+    )
+
+
 def test_the_pyramid_faces_are_simulated_and_keyed():
     # A 3-sided run is its own configuration and calibration, never the 4-sided one's; the
     # field's default (and the tip/tilt loop's, added later) leaves the hashes of runs made
@@ -293,6 +304,10 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "petal_gain",
         "valid_actuator_fraction",
         "dm_tip_tilt_filtered",
+        "basis",
+        "modal_cutoff",
+        "modal_sensitivity_threshold",
+        "modal_gains",
     )
     assert _config().config_hash != four.config_hash  # the filter changes the hash
     before = {k: v for k, v in four.to_dict().items() if k not in added}
@@ -314,6 +329,8 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         (["--set", "scenario.atmosphere.seeing=-1 arcsec"], "positive angle"),
         (["--set", "wfs.pupil_separation_px=20"], "overlap"),
         (["--engine", "warp"], "invalid choice"),
+        (["--set", "control.modal_cutoff=0.9"], 'need basis = "modal"'),
+        (["--set", "control.basis=modal", "--set", "control.modal_cutoff=0"], "no mode"),
     ],
 )
 def test_bad_configurations_are_refused(tmp_path, args, message):
