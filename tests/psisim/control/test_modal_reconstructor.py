@@ -107,3 +107,31 @@ def test_scaling_the_dm_modes_scales_each_modes_part_of_every_command(mirror):
     scale_dm_modes(scaled, modes, eigenvalues, factors, columns=16)
     before, after = coefficients @ reconstructor, coefficients @ scaled
     assert after == pytest.approx(factors[:, None] * before, abs=1e-6 * np.abs(before).max())
+
+
+def test_the_loop_over_every_mode_is_the_zonal_loop_and_a_cutoff_costs_fitting(tmp_path):
+    from psidesign.definitions.documents import split_overrides
+    from psidesign.definitions.scenario import scenario_for
+    from psidesign.definitions.system import load_system
+    from psisim.config import simulation_config
+    from psisim.control.calibration import CalibrationStore
+    from psisim.engines import fast
+
+    store = CalibrationStore(tmp_path)
+    small = ["dm.actuators_across=12", "wfs.pupil_px=24", "wfs.modulation_steps=8"]
+
+    def residual(control):
+        system_overrides, scenario_overrides = split_overrides([*small, *control])
+        system = load_system("keck2", system_overrides)
+        config = simulation_config(system, scenario_for(system, None, scenario_overrides), 0.2, 3)
+        loop = fast.build(config, store)
+        wfe = np.array([loop.step()["wfe_nm"] for _ in range(200)])
+        return np.sqrt(np.mean(wfe[50:] ** 2))
+
+    # Measured, seeds 1-3: every mode 0.9998-1.0003 of the zonal residual; half of them
+    # 1.33-1.61 (the finer half's fitting).
+    zonal = residual([])
+    every = residual(["control.basis=modal"])
+    half = residual(["control.basis=modal", "control.modal_cutoff=0.5"])
+    assert every == pytest.approx(zonal, rel=0.01)
+    assert half > 1.05 * zonal
