@@ -224,7 +224,7 @@ def pupil_of(config: SimulationConfig):
     return grid, aperture, PupilModes(grid, aperture)
 
 
-def _modal_factors(config, parts: Parts, matrix: np.ndarray, petals: bool = True) -> None:
+def _modal_factors(config, parts: Parts, matrix: np.ndarray, with_petals: bool = True) -> None:
     """The DM's reconstructor, in place: its commands kept free of tip and tilt, and the petal
     modes given their own gain when ``config.petal_gain`` is set
     (`psisim.control.modal_gains.scale_modes`, all in one: the modes' patterns are made
@@ -242,7 +242,7 @@ def _modal_factors(config, parts: Parts, matrix: np.ndarray, petals: bool = True
     if config.dm_tip_tilt_filtered or config.tip_tilt_gain > 0:
         shapes += list(parts.modes.tip_tilt)
         factors += [0.0, 0.0]
-    if petals and config.petal_gain is not None:
+    if with_petals and config.petal_gain is not None:
         fragments = pupils.pupil_fragments(config, parts.grid, parts.aperture)
         petals = petal_modes(fragments, parts.modes)
         shapes += list(petals)
@@ -283,7 +283,7 @@ def _optimise_modal_gains(config, parts: Parts, loop: Loop, matrix: np.ndarray):
     )
     gains, costs = optimal_gains(sequences, config.frame_rate, config.delay_frames)
     scale_dm_modes(matrix, modes, eigenvalues, gains / config.gain)
-    _modal_factors(config, parts, matrix, petals=False)  # tip/tilt filtered again
+    _modal_factors(config, parts, matrix, with_petals=False)  # tip/tilt filtered again
     controller.reconstructor = (
         parts.loop_reconstructor(matrix) if parts.loop_reconstructor else matrix
     )

@@ -265,6 +265,17 @@ def test_the_step_runs_every_controller_and_a_checkpoint_keeps_each(store):
     assert np.array_equal(one.controllers[0].commands, kept["commands"])
 
 
+@pytest.mark.slow
+def test_a_run_with_optimised_gains_keeps_them(tmp_path, store):
+    out = tmp_path / "run"
+    args = _run_args(out, store, "--duration", "0.01", "--set", "control.modal_gains=optimised")
+    assert _psisim(*args).returncode == 0
+    gains = Table.read(out / "modal_gains.ecsv")
+    assert gains.colnames == ["mode", "gain", "pseudo_open_loop_nm", "closed_loop_nm"]
+    assert np.all((gains["gain"] > 0) & (gains["gain"] <= 0.8))
+    assert len(Table.read(out / "telemetry.ecsv")) == 10  # the run's own steps only
+
+
 def test_the_modal_reconstructor_is_its_own_calibration_of_the_same_interaction_matrix():
     from psisim.engines.assembly import interaction_store_key
 
@@ -331,6 +342,10 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         (["--engine", "warp"], "invalid choice"),
         (["--set", "control.modal_cutoff=0.9"], 'need basis = "modal"'),
         (["--set", "control.basis=modal", "--set", "control.modal_cutoff=0"], "no mode"),
+        (
+            ["--set", "control.modal_gains=optimised", "--set", "control.petal_gain=0.8"],
+            "leave petal_gain out",
+        ),
     ],
 )
 def test_bad_configurations_are_refused(tmp_path, args, message):
