@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import hcipy
 import numpy as np
@@ -29,18 +27,14 @@ from psisim.compute import kernels
 from psisim.compute.backend import make_backend
 from psisim.config import simulation_config
 from psisim.optics import pupils
+from psisim.studies.bench import median_seconds
 from psisim.wavefront_sensing.fast_pyramid import FastPyramid
 from psisim.wavefront_sensing.pyramid import PyramidOptics
 
 
 def median_ms(function, repeats: int) -> float:
     function()  # warm-up: compilation, FFT plans
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(function, repeats)[0]
 
 
 def main() -> None:

@@ -9,7 +9,6 @@ comparison is with the loop's own step (`psisim bench`).
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
@@ -20,15 +19,7 @@ from psisim.config import simulation_config
 from psisim.engines.assembly import pupil_of
 from psisim.optics.residual_subspaces import ResidualMaps, ResidualSubspaces
 from psisim.products.run import machine_description
-
-
-def _median_seconds(work, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from psisim.studies.bench import median_seconds
 
 
 def main() -> None:
@@ -45,8 +36,8 @@ def main() -> None:
     residual = np.random.default_rng(1).normal(size=grid.size) * 1e-7
     maps = ResidualMaps(modes.weights, 11000)
     strokes = np.zeros(11000)
-    columns = _median_seconds(lambda: subspaces.columns_of(residual), args.repeats)
-    accumulate = _median_seconds(lambda: maps.add(residual, strokes), args.repeats)
+    columns, _ = median_seconds(lambda: subspaces.columns_of(residual), args.repeats)
+    accumulate, _ = median_seconds(lambda: maps.add(residual, strokes), args.repeats)
     print(f"{config.system}, {config.optics_px} px pupil, {machine_description()['processor']}")
     print(f"  built in {built:.1f} s (the segments' supersampled matrix most of it)")
     print(f"  columns_of: {columns * 1e3:.2f} ms median of {args.repeats}")

@@ -9,8 +9,6 @@ run: median seconds over ``--repeats`` and their ratio, with the two matrices ch
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import hcipy
 import scipy.sparse
@@ -20,15 +18,7 @@ from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
 from psisim.optics import pupils
 from psisim.products.run import machine_description
-
-
-def _timed(work, repeats: int):
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = work()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
+from psisim.studies.bench import median_seconds
 
 
 def main() -> None:
@@ -45,8 +35,8 @@ def main() -> None:
         basis = hcipy.evaluate_supersampled(segments, grid, pupils._SUPERSAMPLING)
         return scipy.sparse.csc_matrix(basis.transformation_matrix)
 
-    ours, blocks = _timed(lambda: pupils.segment_matrix(config, grid), args.repeats)
-    theirs, whole = _timed(stock, args.repeats)
+    ours, blocks = median_seconds(lambda: pupils.segment_matrix(config, grid), args.repeats)
+    theirs, whole = median_seconds(stock, args.repeats)
     assert abs(blocks - whole).max() == 0, "the two matrices differ"
     print(
         f"{config.system}: {len(segments)} segments on {config.optics_px} px, "

@@ -19,6 +19,16 @@ from psisim.engines.loop import STAGES, StageTimer
 from psisim.products.run import Accumulator
 
 
+def median_seconds(work, repeats: int):
+    """The median wall time of ``repeats`` calls of ``work()`` [s], and what the last returned."""
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = work()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
 def time_steps(loop, steps_per_second: int, steps: int) -> tuple[float, dict]:
     """Median step time and median time per stage over ``steps`` steps (after a warm-up), the
     images added to exposures of ``steps_per_second`` frames as a run adds them."""
@@ -78,10 +88,9 @@ def fft_floor(loop, repeats: int = 20) -> float:
         return xp.asarray(rng.normal(size=shape) + 1j * rng.normal(size=shape), np.complex64)
 
     inputs = [(array(shape), axis) for shape, axis in fft_passes(loop)]
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+
+    def passes():
         for data, axis in inputs:
             backend.fft_in_place(data, axis=axis)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+
+    return median_seconds(passes, repeats)[0]
