@@ -88,7 +88,7 @@ def _small_keck(store, magnitude, gains, seed=2):
 def test_the_loop_optimises_its_gains_on_its_own_telemetry_and_starts_afresh(tmp_path):
     # Measured, small Keck II (12 actuators), seeds 1-4: at magnitude 14 the median optimised
     # gain is 0.15-0.17 and the residual after the first 0.1 s 0.86-0.89 of the constant
-    # 0.4's; at magnitude 6 every mode is at the largest gain searched (0.8).
+    # 0.4's; at magnitude 6 the median gain is the largest searched, 0.8 (seeds 1-3).
     from psisim.control.calibration import CalibrationStore
 
     store = CalibrationStore(tmp_path)
