@@ -75,6 +75,7 @@ class SimulationConfig:
     interaction: str = "push-pull"  # how the interaction matrix is measured: or "jacobian"
     reconstructor_precision: str = "float32"  # storage of the fast engine's reconstructor
     pyramid_faces: int = 4  # 4 (the paper's simulation) or 3 (the PSI-Red design)
+    dm_coupling: float = 0.15  # the DM's influence function at the nearest actuator
     petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
     valid_actuator_fraction: float = 0.0  # below it an actuator is slaved (0: all driven)
     dm_tip_tilt_filtered: bool = True  # the DM's commands kept free of tip/tilt
@@ -199,6 +200,7 @@ class SimulationConfig:
             "aperture",
             "diameter",
             "actuators_across",
+            "dm_coupling",
             "pupil_px",
             "pupil_separation_px",
             "wfs_wavelength",
@@ -221,6 +223,7 @@ class SimulationConfig:
 #: Fields added to the configuration after runs were kept, with the value every earlier run had.
 _ADDED_FIELDS = {
     "pyramid_faces": 4,
+    "dm_coupling": 0.15,
     "petal_gain": None,
     "valid_actuator_fraction": 0.0,
     "dm_tip_tilt_filtered": False,
@@ -313,6 +316,7 @@ def simulation_config(
         aperture=telescope.aperture,
         diameter=diameter,
         actuators_across=dm.actuators_across,
+        dm_coupling=dm.coupling,
         pupil_px=wfs.pupil_px,
         pupil_separation_px=separation,
         wfs_wavelength=float(wfs.wavelength.to_value(u.m)),

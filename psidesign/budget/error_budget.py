@@ -52,6 +52,7 @@ import numpy as np
 
 from psidesign.budget import (
     control_loop,
+    dm_fitting,
     residual_psd,
     static_aberrations,
     tip_tilt_sensing,
@@ -297,6 +298,46 @@ def _tip_tilt_noise_term(system, scenario, diameter, rate, wfs_photons, describe
     )
 
 
+def _fitting_term(system, model, r0, ideal_nm, controlled_share) -> Term:
+    """The DM's fitting error: given as a coefficient, or the least-squares fit of its own
+    influence functions (`psidesign.budget.dm_fitting`), with a modal reconstructor's
+    uncontrolled modes (the turbulence between its band and the DM's) added."""
+    pitch, kappa = model.mirror_pitch, system.budget.fitting_coefficient
+    scale = (pitch / r0) ** (5 / 3)
+    if kappa is not None:
+        return Term(
+            "DM fitting",
+            _nm(kappa * scale),
+            f"kappa (d/r0)^(5/3) at 500 nm, kappa = {kappa:g} as the definition gives it, "
+            f"d = D/N = {pitch:.3f} m, r0 = {r0:.3f} m; Hudgin's 0.28 for Gaussian influence "
+            f"functions gives {_nm(0.28 * scale):.1f} nm and an ideal mirror correcting the square "
+            f"band exactly {ideal_nm:.1f} nm, the lower bound",
+        )
+    variance = dm_fitting.residual_variance(
+        pitch, model.coupling, r0, model.outer_scale, model.diameter
+    )
+    described = (
+        f"the least-squares fit of the DM's own Gaussian influence functions (coupling "
+        f"{model.coupling:g} at the nearest actuator) to von Karman turbulence (L0 = "
+        f"{model.outer_scale:g} m), an infinite mirror in the Fourier domain: kappa = "
+        f"{variance / scale:.3f} in kappa (d/r0)^(5/3) at 500 nm, d = D/N = {pitch:.3f} m, "
+        f"r0 = {r0:.3f} m; Hudgin's kappa = 0.28 gives {_nm(0.28 * scale):.1f} nm and an ideal "
+        f"mirror correcting the square band exactly {ideal_nm:.1f} nm, the lower bound; the "
+        "pupil's edges, gaps and spiders are not counted"
+    )
+    if controlled_share < 1:
+        between = turbulence.square_band_residual_variance(
+            r0, model.outer_scale, model.cutoff
+        ) - turbulence.square_band_residual_variance(r0, model.outer_scale, 1 / (2 * pitch))
+        variance += between
+        described += (
+            f"; with the {_nm(between):.1f} nm of the turbulence between the DM's band and the "
+            f"modal reconstructor's ({controlled_share:g} of the modes, as a square band of "
+            f"pitch d/sqrt({controlled_share:g}))"
+        )
+    return Term("DM fitting", _nm(variance), described)
+
+
 def compute_budget(
     system: System, scenario: Scenario, magnitude: float | None = None
 ) -> ErrorBudget:
@@ -314,6 +355,9 @@ def compute_budget(
     diameter = telescope.diameter.to_value(u.m)
     pitch = diameter / dm.actuators_across
     wfs_pitch = diameter / wfs.pupil_px
+    control = system.control
+    controlled_share = control.modal_cutoff if control.basis == "modal" else 1.0
+    controlled_pitch = pitch / math.sqrt(controlled_share)
     frame_rate = loop.frame_rate.to_value(u.Hz)
     control_loop.check_stable(frame_rate, loop.gain, loop.delay_frames, f"{system.source}: [loop]")
     r0 = turbulence.fried_parameter(atmosphere.seeing).to_value(u.m)
@@ -329,7 +373,7 @@ def compute_budget(
     segment_area = area / telescope.segments if telescope.segments else 0.0
     model = residual_psd.AOModel(
         diameter=diameter,
-        actuator_pitch=pitch,
+        actuator_pitch=controlled_pitch,
         wfs_pitch=wfs_pitch,
         r0=r0,
         outer_scale=atmosphere.outer_scale.to_value(u.m),
@@ -342,6 +386,8 @@ def compute_budget(
         modulation_radius_lambda_d=modulation,
         segment_piston=piston_nm,
         segment_area=segment_area,
+        dm_pitch=pitch,
+        coupling=dm.coupling,
     )
     grid = residual_psd.make_grid(model)
 
@@ -351,19 +397,12 @@ def compute_budget(
     aliasing = residual_psd.aliasing_psd(grid, model)
     noise = residual_psd.noise_psd(grid, model)
     ideal_fitting = _nm(
-        turbulence.square_band_residual_variance(r0, model.outer_scale, model.cutoff)
+        turbulence.square_band_residual_variance(r0, model.outer_scale, 1 / (2 * pitch))
     )
     greenwood_nm = _nm((greenwood / bandwidth) ** (5 / 3))
     corrected_band = model.cutoff * max(math.hypot(vx, vy) for _, vx, vy in layers)
     terms = [
-        Term(
-            "DM fitting",
-            _nm(budget.fitting_coefficient * (pitch / r0) ** (5 / 3)),
-            f"kappa (d/r0)^(5/3) at 500 nm; kappa = {budget.fitting_coefficient:g} (Gaussian "
-            f"influence functions), d = D/N = {pitch:.3f} m, r0 = {r0:.3f} m; an ideal mirror "
-            f"correcting the square band exactly leaves {ideal_fitting:.1f} nm (the von Karman "
-            f"spectrum outside it, L0 = {model.outer_scale:g} m): the lower bound",
-        ),
+        _fitting_term(system, model, r0, ideal_fitting, controlled_share),
         Term(
             "servo-lag",
             math.sqrt(grid.integrate(residual_psd.servo_psd(grid, model))),
@@ -377,9 +416,14 @@ def compute_budget(
         Term(
             "WFS aliasing",
             math.sqrt(grid.integrate(aliasing)),
-            "slope-sensor aliasing of the spectrum beyond the WFS sampling "
-            f"d_s = D/{wfs.pupil_px} = {wfs_pitch:.3f} m into the controlled band, through the "
-            f"loop's noise transfer; von Karman L0 = {model.outer_scale:g} m",
+            "slope-sensor aliasing of the spectrum beyond the reconstructor's sampling "
+            f"d_r = {controlled_pitch:.3f} m into the band it controls, through the loop's noise "
+            f"transfer (von Karman L0 = {model.outer_scale:g} m): the {control.basis} "
+            "reconstructor returns one command per "
+            + ("actuator" if controlled_share == 1 else f"mode, {controlled_share:g} of the DM's")
+            + f", so the pyramid's finer sampling (d_s = D/{wfs.pupil_px} = {wfs_pitch:.3f} m) "
+            "reads what lies between that band and its own Nyquist into it; TIPTOP's pyramid "
+            "model, sub-apertures of the DM's pitch",
         ),
         Term(
             NOISE_TERM,

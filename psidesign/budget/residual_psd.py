@@ -4,12 +4,19 @@ A Fourier-domain model in the manner of Rigaut, Veran & Lai (1998, SPIE 3353, 10
 PAOLA/TIPTOP-type tools, for frozen-flow layers (Cn^2 fraction c_i, wind velocity v_i), written
 here for one layer (the spectra of several are the c_i-weighted sums):
 
-- outside the controlled band |fx|, |fy| < 1 / (2 d) (d the projected actuator pitch): the
-  uncorrected von Karman spectrum (fitting);
+- what the DM's least-squares fit of the turbulence leaves (fitting; `psidesign.budget.dm_fitting`,
+  its Gaussian influence functions, for the band |fx|, |fy| < 1 / (2 d), d the projected actuator
+  pitch), and, for a reconstructor that controls a narrower band (a modal one keeping a share of
+  the DM's modes), the whole turbulence between the two bands;
 - inside it, the turbulence left by the loop, W(f) |E(f . v)|^2 (servo-lag);
-- the aliasing of the spectrum beyond the WFS sampling d_s into the band, for a slope sensor,
-  sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_s f_kx) sinc^2(d_s f_ky) W(f_k) |N(f_k . v)|^2
-  with f_k = f + k / d_s;
+- the aliasing of the spectrum beyond the reconstructor's sampling d_r into the band, for a slope
+  sensor, sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_r f_kx) sinc^2(d_r f_ky) W(f_k)
+  |N(f_k . v)|^2 with f_k = f + k / d_r. The reconstructor returns one command per actuator of
+  the band it controls: whatever finer sampling the pyramid has (PSI-Red's 156 pixels for 120
+  actuators), what lies between the controlled band's edge 1 / (2 d_r) and the pyramid's Nyquist
+  is read into the band as a sensor of pitch d_r would read it (d_r = d for a zonal
+  reconstructor; this is how TIPTOP models a pyramid, with sub-apertures of the DM's pitch,
+  Neichel et al. 2024, SPIE 13097, 130972Y);
 - the photon noise of a modulated pyramid of modulation radius m lambda / D: a slope sensor of
   gradient noise sigma_g (rad/m) per sub-aperture below f_s = (pi / 2) m / D, where its phase
   sensitivity (2 / pi) f D / m reaches 1, and a phase sensor of that unit sensitivity above it
@@ -30,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from psidesign.budget import control_loop, turbulence
+from psidesign.budget import control_loop, dm_fitting, turbulence
 
 _NM_PER_RAD_500 = 500.0 / (2 * np.pi)  # nm of wavefront per radian of phase at 500 nm
 
@@ -44,9 +51,11 @@ class AOModel:
     diameter : float
         Telescope diameter D [m].
     actuator_pitch : float
-        Projected actuator pitch d [m]; the controlled band is |fx|, |fy| < 1 / (2 d).
+        The pitch d_r [m] of the band the reconstructor controls, |fx|, |fy| < 1 / (2 d_r): the
+        projected actuator pitch d, or for a modal reconstructor keeping a share c of the DM's
+        modes (smoothest first) d / sqrt(c).
     wfs_pitch : float
-        WFS sampling on the pupil d_s [m] (D / pixels across the pupil).
+        WFS sampling on the pupil d_s [m] (D / pixels across the pupil): the photon noise's.
     r0 : float
         Fried parameter at 500 nm [m].
     outer_scale : float
@@ -83,6 +92,14 @@ class AOModel:
     modulation_radius_lambda_d: float
     segment_piston: float = 0.0
     segment_area: float = 0.0
+    #: The DM's own actuator pitch d [m] (0: ``actuator_pitch``) and influence coupling.
+    dm_pitch: float = 0.0
+    coupling: float = 0.15
+
+    @property
+    def mirror_pitch(self) -> float:
+        """The DM's actuator pitch d [m]."""
+        return self.dm_pitch or self.actuator_pitch
 
     @property
     def cutoff(self) -> float:
@@ -126,8 +143,17 @@ def _turbulence_nm2(fx, fy, model: AOModel) -> np.ndarray:
 
 
 def fitting_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """The turbulence outside the controlled band."""
-    return np.where(controlled(grid, model), 0.0, _turbulence_nm2(grid.fx, grid.fy, model))
+    """What the DM's least-squares fit leaves (`psidesign.budget.dm_fitting`), and the whole
+    turbulence inside the DM's band but outside the band the reconstructor controls."""
+    pitch = model.mirror_pitch
+    left = dm_fitting.residual_psd(
+        grid.fx, grid.fy, pitch, model.coupling, model.r0, model.outer_scale, model.diameter
+    )
+    in_mirror_band = (np.abs(grid.fx) < 0.5 / pitch) & (np.abs(grid.fy) < 0.5 / pitch)
+    uncontrolled = in_mirror_band & ~controlled(grid, model)
+    return np.where(
+        uncontrolled, _turbulence_nm2(grid.fx, grid.fy, model), left * _NM_PER_RAD_500**2
+    )
 
 
 def _layer_average(transfer, fx, fy, model: AOModel) -> np.ndarray:
@@ -146,14 +172,16 @@ def servo_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
 
 
 def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndarray:
-    """A spectrum (a function of fx, fy [nm^2 m^2]) beyond the WFS sampling, aliased into the band
-    by a slope sensor: sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_s f_kx) sinc^2(d_s f_ky)
-    spectrum(f_k) temporal(f_k), with f_k = f + k / d_s and the loop's transfer ``temporal``."""
+    """A spectrum (a function of fx, fy [nm^2 m^2]) beyond the reconstructor's sampling d_r,
+    aliased into the band by a slope sensor: sum over k != 0 of (f . f_k)^2 / |f|^4
+    sinc^2(d_r f_kx) sinc^2(d_r f_ky) spectrum(f_k) temporal(f_k), with f_k = f + k / d_r and
+    the loop's transfer ``temporal``."""
     inside = controlled(grid, model)
     fx, fy = grid.fx[inside], grid.fy[inside]
     f2 = fx**2 + fy**2
     total = np.zeros_like(fx)
-    spacing = 1 / model.wfs_pitch
+    sampling = model.actuator_pitch
+    spacing = 1 / sampling
     orders = _ALIASING_ORDERS
     for m in range(-orders, orders + 1):
         for n in range(-orders, orders + 1):
@@ -163,7 +191,7 @@ def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndar
             projection = np.divide(
                 (fx * kx + fy * ky) ** 2, f2**2, where=f2 > 0, out=np.zeros_like(f2)
             )
-            averaging = np.sinc(model.wfs_pitch * kx) ** 2 * np.sinc(model.wfs_pitch * ky) ** 2
+            averaging = np.sinc(sampling * kx) ** 2 * np.sinc(sampling * ky) ** 2
             total += projection * averaging * spectrum(kx, ky) * temporal(kx, ky)
     result = np.zeros_like(grid.fx)
     result[inside] = total
@@ -174,7 +202,8 @@ _ALIASING_ORDERS = 3
 
 
 def aliasing_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """Spectrum beyond the WFS sampling aliased into the band by a slope sensor, in closed loop."""
+    """Spectrum beyond the reconstructor's sampling aliased into the band by a slope sensor, in
+    closed loop."""
     return _aliased(
         grid,
         model,

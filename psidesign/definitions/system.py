@@ -68,6 +68,9 @@ class DeformableMirror:
     actuators_across: int = spec("count")
     actuators_manufactured: int | None = spec("count", None)
     actuator_pitch: u.Quantity | None = spec("length", None)
+    #: The Gaussian influence function's value at the nearest actuator (HCIPy's default, 15%,
+    #: "representative for Boston Micromachines DMs": `make_gaussian_influence_functions`).
+    coupling: float = spec("fraction", 0.15)
 
 
 @dataclass(frozen=True)
@@ -245,9 +248,9 @@ class Science:
 class Budget:
     """Which terms make up the AO error budget, with the static terms given as numbers."""
 
-    #: Fitting error coefficient kappa in kappa (d / r0)^(5/3); 0.28 for Gaussian influence
-    #: functions (Hudgin 1977, JOSA 67, 393).
-    fitting_coefficient: float = spec("ratio", 0.28)
+    #: Fitting error coefficient kappa in kappa (d / r0)^(5/3), when given: else the DM's own,
+    #: the least-squares fit of its influence functions (`psidesign.budget.dm_fitting`).
+    fitting_coefficient: float | None = spec("ratio", None)
     #: Further static terms (non-common path, calibration...), as wavefront errors.
     static: dict | None = spec("wavefront errors", None)
     #: Wavelengths at which to quote the Strehl ratio (default: the WFS and science wavelengths).
@@ -511,6 +514,11 @@ def _check_consistency(system: System) -> None:
         raise DesignError(
             f"{system.source}: [dm] actuators_across = {dm.actuators_across}: exceeds "
             f"actuators_manufactured = {dm.actuators_manufactured}"
+        )
+    if dm is not None and not 0 < dm.coupling < 1:
+        raise DesignError(
+            f"{system.source}: [dm] coupling = {dm.coupling:g}: the influence at the nearest "
+            "actuator must lie between 0 and 1 (exclusive)"
         )
     detector = system.wfs.detector if system.wfs is not None else None
     if detector is not None and detector.excess_noise_factor < 1:

@@ -1,10 +1,11 @@
 """The deformable mirror: Gaussian influence functions, infinite stroke, illuminated actuators.
 
 HCIPy's `make_gaussian_influence_functions` on ``actuators_across`` actuators with a pitch of
-D / actuators_across (HCIPy's default 15% coupling to the nearest neighbour). Only the actuators
-whose influence function puts at least 10% of its power inside the aperture are kept (HCIPy's
-`find_illuminated_actuators` rule, recomputed here because that function fails on the sparse
-influence functions HCIPy returns).
+D / actuators_across and the definition's coupling to the nearest neighbour (``[dm] coupling``,
+HCIPy's 15% by default; `psidesign.budget.dm_fitting` fits the same influence functions). Only
+the actuators whose influence function puts at least 10% of its power inside the aperture are
+kept (HCIPy's `find_illuminated_actuators` rule, recomputed here because that function fails
+on the sparse influence functions HCIPy returns).
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ def make_deformable_mirror(config, grid, aperture) -> hcipy.DeformableMirror:
     at a pitch of D / actuators_across [m], keeping only the actuators whose influence has at
     least `ILLUMINATED_POWER_FRACTION` of its power inside the aperture."""
     pitch = config.diameter / config.actuators_across
-    basis = hcipy.make_gaussian_influence_functions(grid, config.actuators_across, pitch)
+    basis = hcipy.make_gaussian_influence_functions(
+        grid, config.actuators_across, pitch, crosstalk=config.dm_coupling
+    )
     matrix = scipy.sparse.csc_matrix(basis.transformation_matrix)
     power = np.asarray(matrix.multiply(matrix).sum(axis=0)).ravel()
     inside = scipy.sparse.diags((np.asarray(aperture) > 0).astype(float))

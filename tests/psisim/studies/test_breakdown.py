@@ -24,12 +24,17 @@ def _definition(overrides):
     return system, scenario_for(system, None, scenario_overrides)
 
 
-def test_the_dm_fit_of_the_turbulence_is_the_budget_s_fitting_error(tmp_path):
-    """The least-squares fit of psisim's own turbulence by psisim's own Gaussian influence
-    functions on Keck II at its defaults (21 actuators, 40 px), 20 screens 2 m apart, against the
-    budget's kappa (d/r0)^(5/3) with kappa = 0.28, within 15% (measured 111 nm against 117; at 120
-    px 114; an ideal square-band mirror would leave 106)."""
-    system, scenario = _definition(["scenario.atmosphere.wind_speed=20 m/s"])
+@pytest.mark.parametrize("coupling", [0.05, 0.15, 0.3])
+def test_the_dm_fit_of_the_turbulence_is_the_budget_s_fitting_error(tmp_path, coupling):
+    """Two least-squares fits of the same DM agree: psisim's own Gaussian influence functions
+    fitted to psisim's own turbulence on Keck II's pupil (21 actuators, its optics sampling, 20
+    screens 2 m apart) and the budget's Fourier-domain fit of an infinite mirror of the same
+    influence (`psidesign.budget.dm_fitting`), within 7% at each coupling (measured 142 / 111 /
+    105 nm against 138 / 112 / 108; Hudgin's kappa = 0.28 says 117 whatever the coupling, an
+    ideal square-band mirror 106)."""
+    system, scenario = _definition(
+        ["scenario.atmosphere.wind_speed=20 m/s", f"dm.coupling={coupling}"]
+    )
     loop = fast.build(
         simulation_config(system, scenario, 1.0), CalibrationStore(tmp_path), calibrated=False
     )
@@ -40,7 +45,7 @@ def test_the_dm_fit_of_the_turbulence_is_the_budget_s_fitting_error(tmp_path):
         left = fit.out_of_band(atmosphere.wavefront(time))
         variances.append(loop.modes.mean_square(left, removed=3))
     fitting = {t.name: t.wfe_nm for t in compute_budget(system, scenario).terms}["DM fitting"]
-    assert np.sqrt(np.mean(variances)) * 1e9 == pytest.approx(fitting, rel=0.15)
+    assert np.sqrt(np.mean(variances)) * 1e9 == pytest.approx(fitting, rel=0.07)
 
 
 def test_a_dm_fit_reproduces_what_the_dm_can_make(tmp_path):
