@@ -121,7 +121,7 @@ class RunSection:
 
 #: Where a run folder keeps its record and its report section (written by ``psisim``; the
 #: section's format is that of `psisim.products.report_section`, version `SECTION_FORMAT`).
-RUN_FILE, SECTION_FILE, SECTION_FORMAT = "run.json", "report/section.json", 2
+RUN_FILE, SECTION_FILE, SECTION_FORMAT = "run.json", "report/section.json", 3
 
 
 def _read_json(path: Path, what: str) -> dict:

@@ -15,6 +15,10 @@ noise with a Savitzky-Golay filter by default (``smooth=True``) and divides by t
 throughput measured with injected companions; the comparison in the tests turns smoothing off and
 divides VIP's throughput back out.
 
+Beside the curve, the mean coronagraphic intensity (the residual halo the error budget predicts):
+the azimuthal mean of the image over an annulus one lambda/D wide at each separation, over the
+peak of the off-axis PSF (an off-axis companion's, through the Lyot stop): `halo_profile`.
+
 Apertures are summed with the fraction of each pixel inside the circle, from 16 x 16 sub-pixels
 (photutils, which VIP uses, computes the exact overlap; they agree within 1% at 1 px radius).
 Images follow HCIPy's and VIP's centring: the star on pixel (ny // 2, nx // 2).
@@ -142,6 +146,18 @@ def contrast_curve(
     )
 
 
+def halo_profile(frame: np.ndarray, separations_px, width_px: float, centre=None) -> np.ndarray:
+    """The azimuthal mean of ``frame`` over annuli ``width_px`` wide centred on each separation
+    [pixels] (the module's docstring), in the frame's units."""
+    frame = np.asarray(frame, dtype=float)
+    cy, cx = star_position(frame.shape) if centre is None else centre
+    y, x = np.indices(frame.shape)
+    radius = np.hypot(y - cy, x - cx)
+    return np.array(
+        [frame[np.abs(radius - r) < width_px / 2].mean() for r in np.asarray(separations_px)]
+    )
+
+
 @dataclass(frozen=True)
 class MedianContrast:
     """The per-exposure curves of a run and their median and 16th/84th percentiles.
@@ -152,12 +168,24 @@ class MedianContrast:
     curves : (N, S), one raw contrast curve per exposure
     median, p16, p84 : (S,)
     exposure_s : float
+    halos : (N, S) or None, each exposure's mean intensity over the off-axis PSF's peak
+        (`halo_profile`); None for curves kept before it was
     """
 
     separation_lambda_d: np.ndarray
     separation_arcsec: np.ndarray
     curves: np.ndarray
     exposure_s: float
+    halos: np.ndarray | None = None
+
+    @property
+    def halo_median(self) -> np.ndarray | None:
+        """The median over the exposures of their mean intensity."""
+        return None if self.halos is None else np.median(self.halos, axis=0)
+
+    def halo_at(self, separation_lambda_d: float) -> float:
+        """The median mean intensity at a separation, interpolated in log."""
+        return log_interpolated(separation_lambda_d, self.separation_lambda_d, self.halo_median)
 
     @property
     def median(self) -> np.ndarray:
@@ -177,9 +205,7 @@ class MedianContrast:
 
     def at(self, separation_lambda_d: float) -> float:
         """The median curve at a separation, interpolated in log contrast."""
-        return float(
-            10 ** np.interp(separation_lambda_d, self.separation_lambda_d, np.log10(self.median))
-        )
+        return log_interpolated(separation_lambda_d, self.separation_lambda_d, self.median)
 
     def to_dict(self) -> dict:
         """The JSON contract of ``psisim contrast``."""
@@ -192,6 +218,11 @@ class MedianContrast:
             "n_exposures": self.n_exposures,
             "exposure_s": self.exposure_s,
         }
+
+
+def log_interpolated(separation, separations, values) -> float:
+    """``values`` at ``separation``, interpolated linearly in their logarithm."""
+    return float(10 ** np.interp(separation, separations, np.log10(values)))
 
 
 def median_contrast(
@@ -219,6 +250,13 @@ def median_contrast(
             for exposure, count in zip(exposures, frames, strict=True)
         ]
     )
+    peak = float(np.max(off_axis_psf))
+    halos = np.array(
+        [
+            halo_profile(exposure, separations, fwhm_px) / (count * peak)
+            for exposure, count in zip(exposures, frames, strict=True)
+        ]
+    )
     return MedianContrast(
-        separations * pixel_lambda_d, separations * pixel_arcsec, curves, exposure_s
+        separations * pixel_lambda_d, separations * pixel_arcsec, curves, exposure_s, halos
     )

@@ -4,7 +4,8 @@
   instantaneous PSF of the run's last frame (Figure 5, top);
 - ``telemetry.png``: the Strehl ratio and the residual WFE against time (Figure 5, bottom);
 - ``contrast.png``: the median of the per-exposure contrast curves with their 16-84% spread
-  (Figure 6), and beside it, on its own axes, the error budget's analytic mean halo;
+  (Figure 6), and beside it the exposures' mean coronagraphic intensity with the error budget's
+  analytic mean halo over it (both mean intensities over the off-axis peak);
 - ``contrast_comparison.png``: several runs' median curves, divided by the first run's value at
   2 lambda/D (Figure 7: PSI-Red with and without the Keck-like segment pistons);
 - ``tip_tilt.png``: the power spectra of the residual tip and tilt on the sky, the vibration
@@ -121,11 +122,13 @@ def plot_contrast(
 ):
     """Median contrast curves (with their 16-84% spread when there are several exposures)
     against separation, each labelled with its exposures; with ``normalise_at`` (lambda/D),
-    every curve divided by the first curve's value there. ``analytic`` = (label, separation in
-    lambda/D, mean halo) is drawn on its own axes beside them: a mean intensity, not a 5-sigma
-    noise level, so not on the same scale."""
+    every curve divided by the first curve's value there. When the curves keep their mean
+    intensity (`MedianContrast.halos`), a second panel draws it, with ``analytic`` = (label,
+    separation in lambda/D, mean halo) over it on the same axes: the budget's halo is a mean
+    intensity, comparable with the simulated one, not with a 5-sigma noise level."""
     plt = pyplot()
-    panels = 2 if analytic is not None else 1
+    halos = {label: curve for label, curve in curves.items() if curve.halos is not None}
+    panels = 2 if halos or analytic is not None else 1
     figure, axes = plt.subplots(
         1, panels, figsize=(7.5 * panels, 5), layout="constrained", squeeze=False
     )
@@ -155,19 +158,42 @@ def plot_contrast(
     _arcsec_axis(axis, first)
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
-    if analytic is not None:
-        axis.set_title("simulated", fontsize=10)
-        label, separation, contrast = analytic
-        shown = separation <= high
+    if panels == 2:
+        axis.set_title("5-sigma noise level", fontsize=10)
         halo = axes[0][1]
-        halo.semilogy(separation[shown], contrast[shown], "--", color="black", label=label)
+        first_halo = next(iter(halos.values()), None)
+        halo_scale = (
+            first_halo.halo_at(normalise_at)
+            if normalise_at is not None and first_halo is not None
+            else 1.0
+        )
+        for label, curve in halos.items():
+            x = curve.separation_lambda_d
+            values = np.asarray(curve.halos) / halo_scale
+            (line,) = halo.semilogy(x, np.median(values, axis=0), label=f"{label}: simulated")
+            if curve.n_exposures > 1:
+                halo.fill_between(
+                    x,
+                    np.percentile(values, 16, axis=0),
+                    np.percentile(values, 84, axis=0),
+                    alpha=0.25,
+                    color=line.get_color(),
+                )
+        if analytic is not None:
+            label, separation, contrast = analytic
+            shown = separation <= high
+            halo.semilogy(separation[shown], contrast[shown], "--", color="black", label=label)
         halo.set_xlabel("separation [lambda/D]")
-        halo.set_ylabel("mean residual halo / stellar peak")
+        halo.set_ylabel(
+            "mean intensity / off-axis peak"
+            if normalise_at is None
+            else f"mean intensity / first curve at {normalise_at:g} lambda/D"
+        )
         halo.set_xlim(axis.get_xlim())
         _arcsec_axis(halo, first)
         halo.grid(True, which="both", alpha=0.3)
         halo.legend(fontsize=8)
-        halo.set_title("error budget (analytic mean intensity)", fontsize=10)
+        halo.set_title("mean coronagraphic intensity", fontsize=10)
     figure.suptitle(title, fontsize=10)
     return save_figure(figure, path)
 

@@ -22,8 +22,9 @@ from psidesign.errors import DesignError
 from psidesign.files import write_atomically, written_together
 
 #: Where the section lives in a run folder, and its format's version.
-#: 2: the budget's static terms after the DM's fit, the budget's halo on its own axes.
-SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 2
+#: 2: the budget's static terms after the DM's fit, the budget's halo on its own axes; 3: the
+#: run's mean intensity, with the budget's halo over it.
+SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 3
 #: Separations (lambda/D) at which the run's and the budget's contrasts are tabulated.
 CONTRAST_TABLE_SEPARATIONS = (2, 3, 5, 10)
 #: Separations (lambda/D) at which a run is compared with another (``psisim section --against``):
@@ -45,14 +46,15 @@ def _contrast_figure(images, curve, budget, path: Path, label: str):
     from psisim.products.figures import plot_contrast
 
     return (
-        "Median 5-sigma (student-t) raw contrast of the exposures and, on its own axes, the error "
-        "budget's analytic mean halo (an intensity, not a 5-sigma noise level)",
+        "Median 5-sigma (student-t) raw contrast of the exposures and, beside it, their mean "
+        "coronagraphic intensity with the error budget's analytic halo over it (both mean "
+        "intensities over the peak)",
         plot_contrast(
             {images.folder.name: curve},
             path,
             label,
             analytic=(
-                "error budget: mean residual halo / peak (analytic, not 5 sigma)",
+                "error budget: mean residual halo / peak (analytic)",
                 budget.separation_lambda_d,
                 budget.contrast,
             ),
@@ -61,27 +63,24 @@ def _contrast_figure(images, curve, budget, path: Path, label: str):
 
 
 def _contrast_table(curve, budget) -> dict:
-    """The run's and the budget's contrasts at `CONTRAST_TABLE_SEPARATIONS`."""
+    """The run's contrasts (5-sigma, and its mean intensity when kept) and the budget's halo at
+    `CONTRAST_TABLE_SEPARATIONS`."""
     from psisim.products.figures import exposures_label
 
     shown = [s for s in CONTRAST_TABLE_SEPARATIONS if s <= curve.separation_lambda_d[-1]]
     analytic = np.interp(shown, budget.separation_lambda_d, budget.contrast)
-    columns = ("separation (lambda/D)", "simulated (median)", "error budget halo (analytic)")
+    columns = {
+        "separation (lambda/D)": [f"{s:g}" for s in shown],
+        "simulated 5-sigma (median)": [f"{curve.at(s):.3e}" for s in shown],
+    }
+    if curve.halos is not None:
+        columns["simulated mean intensity"] = [f"{curve.halo_at(s):.3e}" for s in shown]
+    columns["error budget halo (analytic)"] = [f"{c:.3e}" for c in analytic]
     return _table(
-        f"Contrast of {exposures_label(curve)}: simulated 5-sigma "
-        "(student-t) median, and the budget's mean halo",
-        dict(
-            zip(
-                columns,
-                (
-                    [f"{s:g}" for s in shown],
-                    [f"{curve.at(s):.3e}" for s in shown],
-                    [f"{c:.3e}" for c in analytic],
-                ),
-                strict=True,
-            )
-        ),
+        f"Contrast of {exposures_label(curve)}: simulated 5-sigma (student-t) median and mean "
+        "intensity, and the budget's mean halo (intensities over the off-axis peak)",
         columns,
+        tuple(columns),
     )
 
 
@@ -220,13 +219,22 @@ def _subspace_table(run_folder) -> dict | None:
     )
 
 
+def run_budget(images):
+    """The error budget of the definition a run ran (the one its record keeps), and the
+    warnings reading that definition back gave: (ErrorBudget, list of str)."""
+    from psidesign.budget.error_budget import compute_budget
+    from psisim.config import run_definition
+
+    system, scenario, warnings = run_definition(images.record, images.config)
+    return compute_budget(system, scenario, images.config.guide_star_magnitude), warnings
+
+
 def report_section(images, folder: Path, against=None) -> dict:
     """The section of a run (`psisim.products.exposures.RunImages`), its figures drawn into
     ``folder``: telemetry, snapshot and contrast against the run's own error budget, its
     tip/tilt when it has image motion, and with ``against`` (another complete run's folder) its
     contrast beside that run's."""
-    from psidesign.budget.error_budget import compute_budget, marechal_strehl
-    from psisim.config import run_definition
+    from psidesign.budget.error_budget import marechal_strehl
     from psisim.products.exposures import exposure_contrast, sum_exposures
     from psisim.products.figures import (
         plot_residual_maps,
@@ -237,8 +245,7 @@ def report_section(images, folder: Path, against=None) -> dict:
     from psisim.products.run import loop_warning, telemetry_means
 
     config, record = images.config, images.record
-    system, scenario, warnings = run_definition(images.record, images.config)
-    budget = compute_budget(system, scenario, config.guide_star_magnitude)
+    budget, warnings = run_budget(images)
     if budget.too_faint is not None:  # the run is what it is; its budget says nothing of it
         warnings.append(budget.too_faint)
     loop = loop_warning(record.get("loop"))  # recorded since the loop-health check
@@ -325,7 +332,7 @@ def report_section(images, folder: Path, against=None) -> dict:
     return {
         "format": SECTION_FORMAT,
         "system": config.system,
-        "description": system.description,
+        "description": budget.system.description,
         "scenario": config.scenario,
         "config_hash": config.config_hash,
         "calibration_key": config.calibration_key,

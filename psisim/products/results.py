@@ -8,14 +8,16 @@ For each run, ``RESULTS/NAME/``:
 - ``telemetry.ecsv``: the Strehl ratio and residual WFE as means over each second of the run,
   the run's means in its metadata;
 - ``contrast.ecsv``: the median of the student-t contrast curves of its exposures and their
-  16-84% spread, separations in lambda/D and arcsec, the number and length of the exposures in
-  its metadata;
-- ``snapshot.png`` and ``telemetry.png`` (the paper's Fig. 5), ``contrast.png`` (Fig. 6).
+  16-84% spread, separations in lambda/D and arcsec, every exposure's curve, and the exposures'
+  mean coronagraphic intensity (``halo_median``, ``halo_exposures``), the number and length of
+  the exposures in its metadata;
+- ``snapshot.png`` and ``telemetry.png`` (the paper's Fig. 5), ``contrast.png`` (Fig. 6, with the
+  mean intensity beside it and the run's error budget's analytic halo drawn over that).
 
 A comparison (``--compare REFERENCE,OTHER``, the PSI-Red pair with the Keck-like pistons as the
 reference, as the paper normalises Fig. 7) adds ``REFERENCE_vs_OTHER.png`` (both curves divided
-by the reference's at 2 lambda/D) and the ratio of the curves at `COMPARISON_SEPARATIONS` in
-``comparisons.json``; the README names what the comparison is from the configuration keys in
+by the reference's at 2 lambda/D) and the ratio of the curves, 5-sigma and mean intensity, at
+`COMPARISON_SEPARATIONS` with its bootstrap spread in ``comparisons.json``; the README names what the comparison is from the configuration keys in
 which the two runs differ. ``README.md`` is then written from everything in the folder
 (`summary_table`): the paper's statements beside ours.
 """
@@ -43,8 +45,12 @@ PUBLISHED_PISTON_FACTOR = "a factor of a few"
 #: Section 3.2, Fig. 6: the on-sky and simulated Keck curves "deviate at small separations due to
 #: the tip/tilt errors that are not captured in our simulation".
 PUBLISHED_TIP_TILT = "on-sky worse than simulated at small separations, from tip/tilt (Fig. 6)"
-#: Separations [lambda/D] at which the comparisons are read (1-1.5: where tip/tilt shows).
-COMPARISON_SEPARATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0)
+#: Separations [lambda/D] at which the comparisons are read: over the whole control region, as
+#: the paper reads Fig. 7 (1-1.5: where tip/tilt shows, for the Keck pair); those beyond a curve
+#: are left out.
+COMPARISON_SEPARATIONS = (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
+#: Bootstrap draws of the exposures for the spread of each ratio (seeded: the same every time).
+BOOTSTRAP_DRAWS = 1000
 #: Configuration keys that say how a run was made, not what it simulates: a comparison is
 #: described by the others that differ.
 _NOT_PHYSICS = {"system", "scenario", "duration", "seed", "checkpoint_interval", "exposure"}
@@ -104,6 +110,9 @@ def contrast_table(curve) -> Table:
             "contrast_exposures": np.asarray(curve.curves).T,
         }
     )
+    if curve.halos is not None:
+        table["halo_median"] = curve.halo_median
+        table["halo_exposures"] = np.asarray(curve.halos).T
     table["separation_arcsec"].unit = "arcsec"
     table.meta.update(n_exposures=curve.n_exposures, exposure_s=float(curve.exposure_s))
     return table
@@ -114,11 +123,13 @@ def read_contrast(path):
     from psisim.products.contrast import MedianContrast
 
     table = Table.read(path, format="ascii.ecsv")
+    halos = table["halo_exposures"] if "halo_exposures" in table.colnames else None
     return MedianContrast(
         np.asarray(table["separation_lambda_d"], float),
         np.asarray(table["separation_arcsec"], float),
         np.asarray(table["contrast_exposures"], float).T,
         float(table.meta["exposure_s"]),
+        None if halos is None else np.asarray(halos, float).T,
     )
 
 
@@ -126,6 +137,7 @@ def keep_run(run_folder, results, name: str) -> Path:
     """Write a complete run's record, summaries and figures into ``results/name``."""
     from psisim.products.exposures import contrast_of_run
     from psisim.products.figures import plot_contrast, plot_snapshot, plot_telemetry
+    from psisim.products.report_section import run_budget
 
     curve, _, images = contrast_of_run(run_folder)  # refuses a run that is not complete
     out = Path(results) / name
@@ -136,15 +148,19 @@ def keep_run(run_folder, results, name: str) -> Path:
     title = f"{name} ({images.config.system}, {images.config.scenario})"
     plot_snapshot(run_folder, out / "snapshot.png", title)
     plot_telemetry(run_folder, out / "telemetry.png", title)
-    plot_contrast({name: curve}, out / "contrast.png", title)
+    budget, _ = run_budget(images)
+    analytic = ("error budget (analytic)", budget.separation_lambda_d, budget.contrast)
+    plot_contrast({name: curve}, out / "contrast.png", title, analytic=analytic)
     return out
 
 
 def compare_runs(results, reference: str, other: str) -> dict:
     """Fig. 7 for two kept runs, both median curves divided by the reference's at
-    `NORMALISE_AT`, and the ratio reference / other of the curves at `COMPARISON_SEPARATIONS`
-    (for the PSI-Red pair, the factor by which the pistons degrade the contrast), added to
-    ``comparisons.json``."""
+    `NORMALISE_AT`, and the ratio reference / other at `COMPARISON_SEPARATIONS` (for the PSI-Red
+    pair, the factor by which the pistons degrade the contrast), of the 5-sigma curves and of the
+    mean coronagraphic intensity, each with the 16-84% spread of `BOOTSTRAP_DRAWS` bootstrap
+    draws of the two runs' exposures (at 1-2 lambda/D a 5-sigma value rests on 6-12 apertures),
+    added to ``comparisons.json``."""
     from psisim.products.figures import plot_contrast
 
     results = Path(results)
@@ -158,13 +174,51 @@ def compare_runs(results, reference: str, other: str) -> dict:
         curves, results / f"{reference}_vs_{other}.png", "relative contrast", NORMALISE_AT
     )
     first, second = curves[reference], curves[other]
+    reach = min(first.separation_lambda_d[-1], second.separation_lambda_d[-1])
+    separations = [s for s in COMPARISON_SEPARATIONS if s <= reach]
+    entry = {
+        "normalised_at_lambda_d": NORMALISE_AT,
+        "five_sigma": _ratios(first, second, "curves", separations),
+    }
+    if first.halos is not None and second.halos is not None:
+        entry["mean_intensity"] = _ratios(first, second, "halos", separations)
     path = results / COMPARISONS
     comparisons = json.loads(path.read_text()) if path.is_file() else {}
-    comparisons[f"{reference}/{other}"] = {
-        f"{s:g}": first.at(s) / second.at(s) for s in COMPARISON_SEPARATIONS
-    }
+    comparisons[f"{reference}/{other}"] = entry
     path.write_text(json.dumps(comparisons, indent=2) + "\n")
     return comparisons
+
+
+def _ratios(first, second, kind: str, separations) -> dict:
+    """The ratio of two runs' median ``kind`` ("curves" or "halos", (N, S) per exposure) at
+    each separation, interpolated in log, with the 16th and 84th percentiles of the ratio over
+    bootstrap draws of each run's exposures."""
+    from psisim.products.contrast import log_interpolated
+
+    rng = np.random.default_rng(0)
+
+    def medians(curve):
+        values = np.asarray(getattr(curve, kind), float)
+        draws = rng.integers(len(values), size=(BOOTSTRAP_DRAWS, len(values)))
+        return np.median(values, axis=0), np.median(values[draws], axis=1)
+
+    ratios = {}
+    (a, a_draws), (b, b_draws) = medians(first), medians(second)
+    xa, xb = first.separation_lambda_d, second.separation_lambda_d
+    for s in separations:
+        ratio = log_interpolated(s, xa, a) / log_interpolated(s, xb, b)
+        spread = np.array(
+            [
+                log_interpolated(s, xa, u) / log_interpolated(s, xb, v)
+                for u, v in zip(a_draws, b_draws, strict=True)
+            ]
+        )
+        ratios[f"{s:g}"] = {
+            "ratio": ratio,
+            "p16": float(np.percentile(spread, 16)),
+            "p84": float(np.percentile(spread, 84)),
+        }
+    return ratios
 
 
 def current_config_hash(record: dict) -> str | None:
@@ -262,11 +316,20 @@ def summary_table(results) -> str:
             f"{run['mean_strehl']:.3f} | {run['name']} |"
         )
     configs = {run["name"]: run["config"] for run in runs}
-    for pair, ratios in comparisons.items():
-        shown = ", ".join(f"{ratio:.2f} at {s} lambda/D" for s, ratio in ratios.items())
+    for pair, entry in comparisons.items():
         reference, other = pair.split("/")
         statement, published = _what_is_compared(configs.get(reference), configs.get(other))
-        lines.append(f"| {statement} | {published} | {shown} | {pair} |")
+        for kind, what in (("five_sigma", "5-sigma"), ("mean_intensity", "mean intensity")):
+            if kind not in entry:
+                continue
+            shown = ", ".join(
+                f"{r['ratio']:.2f} ({r['p16']:.2f}-{r['p84']:.2f}) at {s}"
+                for s, r in entry[kind].items()
+            )
+            lines.append(
+                f"| {statement}, {what}, at lambda/D (16-84% of bootstrapped exposures) "
+                f"| {published} | {shown} | {pair} |"
+            )
     lines.append("| Keck II on-sky contrast curve | Fig. 6 | not available to us: not drawn | |")
     lines += [
         "",

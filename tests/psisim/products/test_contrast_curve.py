@@ -92,3 +92,19 @@ def test_median_and_spread_of_exposures():
     lengths = {len(document[key]) for key in document if key.startswith(("sep", "contrast"))}
     assert lengths == {len(result.separation_lambda_d)}
     assert document["n_exposures"] == 5 and document["exposure_s"] == 1.0
+
+
+def test_the_mean_intensity_is_the_halo_over_the_companion_s_peak():
+    """A halo falling as r^-3 (a Kolmogorov-like residual) over an off-axis PSF of peak 4,
+    summed over 10 frames: the mean intensity at each separation is the halo there over 40,
+    within what the annulus of 1 lambda/D averages of its curvature and pixels (3.3% at 10 px)."""
+    y, x = np.indices((128, 128)) - 64
+    radius = np.hypot(y, x)
+    halo = 1e-3 * np.maximum(radius, 1.0) ** -3.0
+    psf = np.zeros((128, 128))
+    psf[64, 64] = 4.0
+    result = median_contrast(10 * halo[None], psf, np.array([10]), 0.5, 0.01, 1.0)
+    expected = 1e-3 * (result.separation_lambda_d * 2) ** -3.0 / 4
+    far = result.separation_lambda_d >= 5
+    assert result.halo_median[far] == pytest.approx(expected[far], rel=0.04)
+    assert result.halo_at(10.0) == pytest.approx(1e-3 * 20.0**-3 / 4, rel=0.02)

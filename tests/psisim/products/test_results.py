@@ -13,6 +13,7 @@ from astropy.table import Table
 
 from psisim.products.exposures import contrast_of_run
 from psisim.products.results import (
+    COMPARISON_SEPARATIONS,
     CONTRAST,
     RECORD,
     TELEMETRY,
@@ -71,6 +72,7 @@ def test_kept_contrast_reads_back_exactly(keck_run, kept):
     kept_curve = read_contrast(kept / "first" / CONTRAST)
     assert np.array_equal(kept_curve.median, curve.median)
     assert np.array_equal(kept_curve.p84, curve.p84)
+    assert np.array_equal(kept_curve.halos, curve.halos)
     assert kept_curve.n_exposures == curve.n_exposures == 1  # 2 s < the 18 s exposure
     table = Table.read(kept / "first" / CONTRAST, format="ascii.ecsv")
     assert table["separation_arcsec"].unit == "arcsec" and table.meta["exposure_s"] == 2.0
@@ -78,11 +80,18 @@ def test_kept_contrast_reads_back_exactly(keck_run, kept):
 
 @pytest.mark.slow
 def test_a_run_compared_with_itself_has_ratio_one(kept):
-    comparisons = json.loads((kept / "comparisons.json").read_text())
-    assert set(comparisons["first/second"]) == {"1", "1.5", "2", "3", "5", "10"}
-    assert all(
-        ratio == pytest.approx(1.0, abs=1e-12) for ratio in comparisons["first/second"].values()
-    )
+    """Both the 5-sigma curves and the mean intensities, at every separation of
+    COMPARISON_SEPARATIONS the curve reaches, with a bootstrap spread around the ratio."""
+    entry = json.loads((kept / "comparisons.json").read_text())["first/second"]
+    assert entry["normalised_at_lambda_d"] == 2.0
+    reach = read_contrast(kept / "first" / CONTRAST).separation_lambda_d[-1]
+    expected = {f"{s:g}" for s in COMPARISON_SEPARATIONS if s <= reach}
+    assert {"1", "2", "5"} <= expected
+    for kind in ("five_sigma", "mean_intensity"):
+        assert set(entry[kind]) == expected
+        for ratio in entry[kind].values():
+            assert ratio["ratio"] == pytest.approx(1.0, abs=1e-12)
+            assert ratio["p16"] <= 1.0 <= ratio["p84"]  # one exposure: no spread
     assert (kept / "first_vs_second.png").is_file()
 
 
