@@ -105,6 +105,7 @@ class RunSection:
     """What the report shows of one simulated run (from the section its run folder keeps)."""
 
     title: str
+    name: str  # the run's own name: its folder's
     folder: str
     role: str  # "run of <system>" or "validation run (<system>)"
     summary: HtmlTable
@@ -181,6 +182,7 @@ def read_run_section(folder, system: System) -> RunSection:
     validation = section["system"] != system.name
     return RunSection(
         title=f"{'Validation: ' if validation else ''}{section['description']}",
+        name=Path(folder).name,
         folder=str(folder),
         role=f"validation run ({section['system']})"
         if validation

@@ -17,9 +17,10 @@ For each run, ``RESULTS/NAME/``:
 A comparison (``--compare REFERENCE,OTHER``, the PSI-Red pair with the Keck-like pistons as the
 reference, as the paper normalises Fig. 7) adds ``REFERENCE_vs_OTHER.png`` (both curves divided
 by the reference's at 2 lambda/D) and the ratio of the curves, 5-sigma and mean intensity, at
-`COMPARISON_SEPARATIONS` with its bootstrap spread in ``comparisons.json``; the README names what the comparison is from the configuration keys in
-which the two runs differ. ``README.md`` is then written from everything in the folder
-(`summary_table`): the paper's statements beside ours.
+`COMPARISON_SEPARATIONS` with its bootstrap spread in ``comparisons.json``; the README names
+what the comparison is from the configuration keys in which the two runs differ. ``README.md``
+is then written from everything in the folder (`summary_table`): the paper's statements beside
+ours.
 """
 
 from __future__ import annotations
