@@ -106,6 +106,7 @@ class RunSection:
 
     title: str
     name: str  # the run's own name: its folder's
+    headline: dict  # what the summary shows (`psisim.products.report_section._headline`)
     folder: str
     role: str  # "run of <system>" or "validation run (<system>)"
     summary: HtmlTable
@@ -118,6 +119,77 @@ class RunSection:
     engine: str
     finished: str
     software: dict
+
+
+#: The first-order numbers the report's summary opens with (quantities of `relay_rows`).
+SUMMARY_QUANTITIES = (
+    "pupil diameter on the DM",
+    "projected actuator pitch on M1",
+    "output f-number",
+    "pupil image to output focus",
+    "f-number at the pyramid tip",
+    "pixels across each pupil image",
+)
+
+
+def _key_numbers(rows, errors, requirements) -> HtmlTable:
+    """The summary's first table: the design's key numbers, the budget's total and Strehl, and
+    the requirements met."""
+    from psidesign.budget.error_budget import marechal_strehl
+
+    chosen = row_columns([r for r in rows if r.quantity in SUMMARY_QUANTITIES])
+    quantities = list(chosen["quantity"])
+    values = [
+        f"{v} {unit}".strip() for v, unit in zip(chosen["value"], chosen["unit"], strict=True)
+    ]
+    if errors is not None:
+        science_nm = float(errors.system.science.wavelength.to_value("nm"))
+        quantities += ["error budget total", f"error budget Strehl at {science_nm / 1e3:g} um"]
+        values += [
+            f"{errors.total_wfe_nm:.1f} nm",
+            f"{marechal_strehl(errors.total_wfe_nm, science_nm):.3f}",
+        ]
+    failed = [c.name for c in requirements if not c.passed]
+    quantities.append("requirements met")
+    values.append(
+        f"{len(requirements) - len(failed)} of {len(requirements)}"
+        + (f" (not met: {', '.join(failed)})" if failed else "")
+    )
+    return HtmlTable("Key numbers", {"quantity": quantities, "value": values}, ("value",))
+
+
+def _runs_summary(sections) -> HtmlTable | None:
+    """One line per run: its residual and Strehl against its budget's, its contrast at 2, 5 and
+    10 lambda/D (5-sigma, mean intensity) against the budget's halo, and its warnings."""
+    if not sections:
+        return None
+    columns = {
+        "run": [],
+        "residual (budget) [nm]": [],
+        "Strehl (budget)": [],
+        "5-sigma / mean intensity / budget halo at 2, 5, 10 lambda/D": [],
+        "warnings": [],
+    }
+    for run in sections:
+        line = run.headline
+        columns["run"].append(f"{run.name} ({run.role})")
+        columns["residual (budget) [nm]"].append(
+            f"{line['mean_wfe_nm']:.1f} ({line['budget_wfe_nm']:.1f})"
+        )
+        columns["Strehl (budget)"].append(
+            f"{line['mean_strehl']:.3f} ({line['budget_strehl']:.3f}) at {line['science_um']:g} um"
+        )
+        columns["5-sigma / mean intensity / budget halo at 2, 5, 10 lambda/D"].append(
+            "; ".join(
+                f"{s}: {c['five_sigma']:.1e} / "
+                + ("-" if c["mean_intensity"] is None else f"{c['mean_intensity']:.1e}")
+                + f" / {c['budget']:.1e}"
+                for s, c in line["contrast"].items()
+            )
+            or "no contrast curve"
+        )
+        columns["warnings"].append("; ".join(run.warnings) or "none")
+    return HtmlTable("Runs", columns, ())
 
 
 #: Where a run folder keeps its record and its report section (written by ``psisim``; the
@@ -183,6 +255,7 @@ def read_run_section(folder, system: System) -> RunSection:
     return RunSection(
         title=f"{'Validation: ' if validation else ''}{section['description']}",
         name=Path(folder).name,
+        headline=section["headline"],
         folder=str(folder),
         role=f"validation run ({section['system']})"
         if validation
@@ -363,7 +436,7 @@ def build_report(
             "Warm-surface emissivity and throughput", lambda path: plot_warm_optics(analyses, path)
         )
         comparison = astropy_table(comparison_table(compared))
-    budget = []
+    budget, errors = [], None
     if scenario is not None:
         errors = compute_budget(system, scenario).require_closed_loop()
         figures["budget"] = _image(
@@ -374,6 +447,8 @@ def build_report(
     environment = _environment()
     document = environment.get_template("report.html.j2").render(
         system=system,
+        key_numbers=_key_numbers(rows, errors, design.requirements),
+        runs_summary=_runs_summary(sections),
         definition=_definition_table(raw, source),
         definition_hash=definition_hash(raw),
         requirements=requirements,

@@ -27,6 +27,8 @@ from psidesign.files import write_atomically, written_together
 SECTION_FOLDER, SECTION_FILE, SECTION_FORMAT = "report", "section.json", 3
 #: Separations (lambda/D) at which the run's and the budget's contrasts are tabulated.
 CONTRAST_TABLE_SEPARATIONS = (2, 3, 5, 10)
+#: Separations (lambda/D) of the report's one-screen summary.
+HEADLINE_SEPARATIONS = (2, 5, 10)
 #: Separations (lambda/D) at which a run is compared with another (``psisim section --against``):
 #: where tip/tilt shows (paper section 3.2).
 AGAINST_SEPARATIONS = (1, 1.5, 2, 2.5, 3)
@@ -219,6 +221,31 @@ def _subspace_table(run_folder) -> dict | None:
     )
 
 
+def _headline(means, budget, curve, science_um) -> dict:
+    """What the report's summary shows of a run: its mean residual and Strehl against the
+    budget's, and its contrast at `HEADLINE_SEPARATIONS` (5-sigma, mean intensity) against the
+    budget's halo."""
+    from psidesign.budget.error_budget import marechal_strehl
+
+    contrast = {}
+    if curve is not None:
+        for s in HEADLINE_SEPARATIONS:
+            if s <= curve.separation_lambda_d[-1]:
+                contrast[f"{s:g}"] = {
+                    "five_sigma": curve.at(s),
+                    "mean_intensity": None if curve.halos is None else curve.halo_at(s),
+                    "budget": float(np.interp(s, budget.separation_lambda_d, budget.contrast)),
+                }
+    return {
+        "mean_wfe_nm": means["mean_wfe_nm"],
+        "mean_strehl": means["mean_strehl"],
+        "science_um": science_um,
+        "budget_wfe_nm": budget.total_wfe_nm,
+        "budget_strehl": marechal_strehl(budget.total_wfe_nm, science_um * 1e3),
+        "contrast": contrast,
+    }
+
+
 def run_budget(images):
     """The error budget of the definition a run ran (the one its record keeps), and the
     warnings reading that definition back gave: (ErrorBudget, list of str)."""
@@ -332,6 +359,7 @@ def report_section(images, folder: Path, against=None) -> dict:
     return {
         "format": SECTION_FORMAT,
         "system": config.system,
+        "headline": _headline(means, budget, curve, science_um),
         "description": budget.system.description,
         "scenario": config.scenario,
         "config_hash": config.config_hash,

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from psidesign.budget.error_budget import compute_budget
+from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system, read_system
 from psidesign.first_order.design import design_first_order, relay_rows
 from psidesign.report.document import build_report
@@ -21,9 +23,19 @@ from psidesign.tables import row_columns
 from psidesign.thermal.bands import DEFAULT_BANDS, parse_band
 from psidesign.thermal.warm_optics import analyse_warm_optics, summary_table
 from psisim.products.exposures import exposure_contrast, read_run_images, sum_exposures
+from psisim.products.run import telemetry_means
 
 SMALL = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]  # small_keck_run
-SECTIONS = ["definition", "requirements", "relay", "wfs", "emissivity", "budget", "provenance"]
+SECTIONS = [
+    "summary",
+    "definition",
+    "requirements",
+    "relay",
+    "wfs",
+    "emissivity",
+    "budget",
+    "provenance",
+]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 
 
@@ -123,6 +135,21 @@ def test_every_section_is_there_and_the_tables_hold_the_computed_values(design_r
     assert document.table("comparison-table")[0] == ["parameter", "psi-red", "mirao"]
 
 
+def test_the_report_opens_with_its_key_numbers(design_report):
+    """Issue 30: a one-screen summary before the definition: the design's key numbers, the
+    budget's total and Strehl, the requirements met."""
+    document = _Document(design_report)
+    assert document.sections[0] == "summary" and document.links[0] == "#summary"
+    numbers = {cells[0]: cells[1] for cells in document.table("summary-table")[1:]}
+    assert numbers["pupil diameter on the DM"] == "180 mm"
+    assert numbers["output f-number"] == "30"
+    assert numbers["pixels across each pupil image"] == "156"
+    system = load_system("psi-red")
+    budget = compute_budget(system, scenario_for(system, None))
+    assert numbers["error budget total"] == f"{budget.total_wfe_nm:.1f} nm"
+    assert numbers["requirements met"] == "6 of 6"
+
+
 def test_the_report_is_self_contained(design_report):
     document = _Document(design_report)
     assert len(document.images) == 3  # detector layout, emissivity, error budget
@@ -155,6 +182,13 @@ def test_a_run_section_shows_the_run_against_its_budget(run_report, small_keck_r
         # The report reads the median curve as `MedianContrast.at` does, in log contrast.
         logarithmic = np.interp(separation, curve.separation_lambda_d, np.log10(curve.median))
         assert float(cells[1]) == pytest.approx(10**logarithmic, rel=1e-3)
+    # The summary names the run by its own name, with its residual and contrast.
+    summary = document.table("runs-summary-table")[1]
+    assert summary[0] == f"{small_keck_run.name} (validation run (keck2))"
+    wfe = telemetry_means(small_keck_run)["mean_wfe_nm"]
+    assert summary[1].startswith(f"{wfe:.1f} (")
+    assert summary[3].startswith(f"2: {curve.at(2):.1e} / {curve.halo_at(2):.1e} / ")
+    assert f">{small_keck_run.name}</a>" in run_report.read_text()  # the navigation
     text = run_report.read_text()
     # The small configuration is not the definition's: the report says its budget is not the run's.
     assert "the run changes the definition&#39;s actuators_across, pupil_px" in text
@@ -194,7 +228,7 @@ def test_the_cli_writes_the_report_where_asked(tmp_path, run_cli):
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "keck.html: design report of keck2 (0 runs)"
     text = (tmp_path / "keck.html").read_text()
-    assert _Document(text).sections[0] == "definition"
+    assert _Document(text).sections[:2] == ["summary", "definition"]
     assert "<code>psidesign report --system keck2 --out keck.html</code>" in text
 
 
