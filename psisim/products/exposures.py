@@ -194,6 +194,29 @@ def sum_exposures(images: RunImages, exposure_s: float | None = None) -> Exposur
     )
 
 
+#: Random halves of a run's planes drawn for the spread of a run that makes one exposure.
+HALF_DRAWS = 40
+
+
+def half_exposures(images: RunImages, draws: int = HALF_DRAWS) -> Exposures:
+    """``draws`` exposures, each the sum of a random half of the run's planes (seeded: the same
+    every time), read as the science detector reads an exposure of half the run: the spread of
+    a run of one exposure (`psisim.products.results.compare_runs`)."""
+    planes = len(images.plane_frames)
+    if planes < 2:
+        raise DesignError(f"{images.folder}: one plane cannot be split into halves")
+    rng = np.random.default_rng(0)
+    chosen = np.array([rng.permutation(planes)[: planes // 2] for _ in range(draws)])
+    frames = images.plane_frames[chosen].sum(axis=1)
+    exposure_s = float(frames[0]) * images.frame_s
+
+    def read(cube, stream):
+        summed = cube[chosen].sum(axis=1)
+        return summed if images.noise is None else images.noise.read(summed, exposure_s, stream)
+
+    return Exposures(read(images.coronagraph, 2), read(images.psf, 3), frames, exposure_s, 0)
+
+
 def write_exposures(images: RunImages, exposures: Exposures) -> list[Path]:
     """Write the exposure cubes under ``<run>/exposures/``; returns their paths."""
     folder = images.folder / "exposures"

@@ -12,7 +12,9 @@ For each run, ``RESULTS/NAME/``:
   mean coronagraphic intensity (``halo_median``, ``halo_exposures``), the number and length of
   the exposures in its metadata;
 - ``snapshot.png`` and ``telemetry.png`` (the paper's Fig. 5), ``contrast.png`` (Fig. 6, with the
-  mean intensity beside it and the run's error budget's analytic halo drawn over that).
+  mean intensity beside it and the run's error budget's analytic halo drawn over that);
+- ``contrast_halves.ecsv`` for a run of one exposure: the same for `HALF_DRAWS` random halves of
+  its seconds, the spread its comparisons give.
 
 A comparison (``--compare REFERENCE,OTHER``, the PSI-Red pair with the Keck-like pistons as the
 reference, as the paper normalises Fig. 7) adds ``REFERENCE_vs_OTHER.png`` (both curves divided
@@ -60,10 +62,11 @@ _TIP_TILT_KEYS = {"tip_tilt_removed", "vibrations", "vibration_spectrum"}
 #: Where Fig. 7 is normalised [lambda/D] (the paper's 2 lambda/D).
 NORMALISE_AT = 2.0
 
-RECORD, TELEMETRY, CONTRAST, COMPARISONS = (
+RECORD, TELEMETRY, CONTRAST, HALVES, COMPARISONS = (
     "run.json",
     "telemetry.ecsv",
     "contrast.ecsv",
+    "contrast_halves.ecsv",
     "comparisons.json",
 )
 
@@ -136,7 +139,7 @@ def read_contrast(path):
 
 def keep_run(run_folder, results, name: str) -> Path:
     """Write a complete run's record, summaries and figures into ``results/name``."""
-    from psisim.products.exposures import contrast_of_run
+    from psisim.products.exposures import contrast_of_run, exposure_contrast, half_exposures
     from psisim.products.figures import plot_contrast, plot_snapshot, plot_telemetry
     from psisim.products.report_section import run_budget
 
@@ -146,6 +149,10 @@ def keep_run(run_folder, results, name: str) -> Path:
     shutil.copyfile(Path(run_folder) / RECORD, out / RECORD)
     per_second_telemetry(run_folder).write(out / TELEMETRY, format="ascii.ecsv", overwrite=True)
     contrast_table(curve).write(out / CONTRAST, format="ascii.ecsv", overwrite=True)
+    (out / HALVES).unlink(missing_ok=True)
+    if curve.n_exposures == 1 and len(images.plane_frames) >= 2:  # its spread: random halves
+        halves = exposure_contrast(images, half_exposures(images))
+        contrast_table(halves).write(out / HALVES, format="ascii.ecsv", overwrite=True)
     title = f"{name} ({images.config.system}, {images.config.scenario})"
     plot_snapshot(run_folder, out / "snapshot.png", title)
     plot_telemetry(run_folder, out / "telemetry.png", title)
@@ -177,12 +184,18 @@ def compare_runs(results, reference: str, other: str) -> dict:
     first, second = curves[reference], curves[other]
     reach = min(first.separation_lambda_d[-1], second.separation_lambda_d[-1])
     separations = [s for s in COMPARISON_SEPARATIONS if s <= reach]
+    halves = {name: _halves(results / name) for name in (reference, other)}
+    pairs = ((first, halves[reference]), (second, halves[other]))
     entry = {
         "normalised_at_lambda_d": NORMALISE_AT,
-        "five_sigma": _ratios(first, second, "curves", separations),
+        "spread": {
+            name: "random halves of its seconds" if halves[name] else "bootstrap of its exposures"
+            for name in (reference, other)
+        },
+        "five_sigma": _ratios(pairs, "curves", separations),
     }
     if first.halos is not None and second.halos is not None:
-        entry["mean_intensity"] = _ratios(first, second, "halos", separations)
+        entry["mean_intensity"] = _ratios(pairs, "halos", separations)
     path = results / COMPARISONS
     comparisons = json.loads(path.read_text()) if path.is_file() else {}
     comparisons[f"{reference}/{other}"] = entry
@@ -190,22 +203,34 @@ def compare_runs(results, reference: str, other: str) -> dict:
     return comparisons
 
 
-def _ratios(first, second, kind: str, separations) -> dict:
+def _halves(kept):
+    """The curves of random halves of a kept run of one exposure, or None."""
+    path = Path(kept) / HALVES
+    return read_contrast(path) if path.is_file() else None
+
+
+def _ratios(pairs, kind: str, separations) -> dict:
     """The ratio of two runs' median ``kind`` ("curves" or "halos", (N, S) per exposure) at
     each separation, interpolated in log, with the 16th and 84th percentiles of the ratio over
-    bootstrap draws of each run's exposures."""
+    `BOOTSTRAP_DRAWS` replicates of each run: a bootstrap draw of its exposures, or for a run of
+    one exposure (``pairs`` = ((curve, halves or None), ...)) one of its random halves."""
     from psisim.products.contrast import log_interpolated
 
     rng = np.random.default_rng(0)
 
-    def medians(curve):
+    def replicates(curve, halves):
         values = np.asarray(getattr(curve, kind), float)
+        if halves is not None:
+            drawn = np.asarray(getattr(halves, kind), float)
+            return np.median(values, axis=0), drawn[rng.integers(len(drawn), size=BOOTSTRAP_DRAWS)]
         draws = rng.integers(len(values), size=(BOOTSTRAP_DRAWS, len(values)))
         return np.median(values, axis=0), np.median(values[draws], axis=1)
 
-    ratios = {}
-    (a, a_draws), (b, b_draws) = medians(first), medians(second)
+    (first, a_halves), (second, b_halves) = pairs
+    a, a_draws = replicates(first, a_halves)
+    b, b_draws = replicates(second, b_halves)
     xa, xb = first.separation_lambda_d, second.separation_lambda_d
+    ratios = {}
     for s in separations:
         ratio = log_interpolated(s, xa, a) / log_interpolated(s, xb, b)
         spread = np.array(
@@ -327,8 +352,9 @@ def summary_table(results) -> str:
                 f"{r['ratio']:.2f} ({r['p16']:.2f}-{r['p84']:.2f}) at {s}"
                 for s, r in entry[kind].items()
             )
+            spread = "; ".join(f"{name}: {how}" for name, how in entry["spread"].items())
             lines.append(
-                f"| {statement}, {what}, at lambda/D (16-84% of bootstrapped exposures) "
+                f"| {statement}, {what}, at lambda/D (16-84% over {spread}) "
                 f"| {published} | {shown} | {pair} |"
             )
     lines.append("| Keck II on-sky contrast curve | Fig. 6 | not available to us: not drawn | |")

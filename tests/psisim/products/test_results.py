@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from astropy.table import Table
 
-from psisim.products.exposures import contrast_of_run
+from psisim.products.exposures import HALF_DRAWS, contrast_of_run
 from psisim.products.results import (
     COMPARISON_SEPARATIONS,
     CONTRAST,
+    HALVES,
     RECORD,
     TELEMETRY,
     current_config_hash,
@@ -87,11 +88,16 @@ def test_a_run_compared_with_itself_has_ratio_one(kept):
     reach = read_contrast(kept / "first" / CONTRAST).separation_lambda_d[-1]
     expected = {f"{s:g}" for s in COMPARISON_SEPARATIONS if s <= reach}
     assert {"1", "2", "5"} <= expected
+    # One exposure of 2 s: the spread is that of random halves of its two seconds.
+    assert entry["spread"] == {n: "random halves of its seconds" for n in ("first", "second")}
     for kind in ("five_sigma", "mean_intensity"):
         assert set(entry[kind]) == expected
         for ratio in entry[kind].values():
             assert ratio["ratio"] == pytest.approx(1.0, abs=1e-12)
-            assert ratio["p16"] <= 1.0 <= ratio["p84"]  # one exposure: no spread
+            assert ratio["p16"] <= 1.0 <= ratio["p84"]
+        assert any(r["p16"] < r["p84"] for r in entry[kind].values())  # the halves differ
+    halves = read_contrast(kept / "first" / HALVES)
+    assert halves.n_exposures == HALF_DRAWS and halves.exposure_s == 1.0
     assert (kept / "first_vs_second.png").is_file()
 
 
