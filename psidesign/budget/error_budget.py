@@ -67,6 +67,15 @@ from psidesign.thermal.background import effective_wfs_photons
 #: The name of the WFS's photon-noise term.
 NOISE_TERM = "WFS photon noise"
 
+#: The terms psisim's breakdown measures (`psisim.studies.breakdown`), with the budget's names;
+#: the breakdown's "other" is the budget's remaining terms (static aberrations, tip/tilt).
+BREAKDOWN_TERMS = {
+    "fitting": "DM fitting",
+    "servo_lag": "servo-lag",
+    "aliasing": "WFS aliasing",
+    "noise": NOISE_TERM,
+}
+
 
 @dataclass(frozen=True)
 class Term:
@@ -322,8 +331,9 @@ def _fitting_term(system, model, r0, ideal_nm, controlled_share) -> Term:
         f"{model.outer_scale:g} m), an infinite mirror in the Fourier domain: kappa = "
         f"{variance / scale:.3f} in kappa (d/r0)^(5/3) at 500 nm, d = D/N = {pitch:.3f} m, "
         f"r0 = {r0:.3f} m; Hudgin's kappa = 0.28 gives {_nm(0.28 * scale):.1f} nm and an ideal "
-        f"mirror correcting the square band exactly {ideal_nm:.1f} nm, the lower bound; the "
-        "pupil's edges, gaps and spiders are not counted"
+        f"mirror correcting the square band exactly {ideal_nm:.1f} nm, the lower bound. Its "
+        "limit: the pupil's edges, gaps and spiders are not counted (psisim's fit leaves 14% "
+        "more on the TMT pupil, 4% less on Keck II's)"
     )
     if controlled_share < 1:
         between = turbulence.square_band_residual_variance(
@@ -423,7 +433,9 @@ def compute_budget(
             + ("actuator" if controlled_share == 1 else f"mode, {controlled_share:g} of the DM's")
             + f", so the pyramid's finer sampling (d_s = D/{wfs.pupil_px} = {wfs_pitch:.3f} m) "
             "reads what lies between that band and its own Nyquist into it; TIPTOP's pyramid "
-            "model, sub-apertures of the DM's pitch",
+            "model, sub-apertures of the DM's pitch. Its limit: a pyramid sampling far finer "
+            "than its DM is over-read (Keck II's, 1.9x: 1.38x psisim's breakdown; PSI-Red's, "
+            "1.3x: 0.89x)",
         ),
         Term(
             NOISE_TERM,
@@ -438,7 +450,9 @@ def compute_budget(
                 "; the detector's noise and background as photons that give the same noise)"
                 if scenario.detector_noise
                 else ")"
-            ),
+            )
+            + ". Its limit: a modulated pyramid's sensitivity above f_s is below the unit one "
+            "assumed (psisim's breakdown measures 1.6x this noise for PSI-Red, 1.8x for Keck II)",
         ),
     ]
     if piston_nm > 0 and segment_area == 0:
@@ -510,6 +524,18 @@ def compute_budget(
         separation_lambda_d=separations,
         contrast=contrast,
     )
+
+
+def breakdown_terms(budget: ErrorBudget) -> dict:
+    """The budget's values of the terms psisim's breakdown measures [nm] (`BREAKDOWN_TERMS`),
+    ``other`` the quadrature sum of its remaining terms, and its total, as ``budget_<term>_nm``."""
+    values = {term.name: term.wfe_nm for term in budget.terms}
+    result = {f"budget_{key}_nm": values.get(name, 0.0) for key, name in BREAKDOWN_TERMS.items()}
+    result["budget_other_nm"] = math.sqrt(
+        sum(value**2 for name, value in values.items() if name not in BREAKDOWN_TERMS.values())
+    )
+    result["budget_total_nm"] = budget.total_wfe_nm
+    return result
 
 
 def budget_tables(budget: ErrorBudget, separations=(2, 3, 5, 10, 20, 40, 60)) -> list:

@@ -298,18 +298,39 @@ def read_breakdown(path, system: System) -> HtmlTable:
             f"--breakdown {path}: a breakdown of {document['system']}, not of "
             f"{' or '.join(accepted)}"
         )
+    from psidesign.budget.error_budget import BREAKDOWN_TERMS as NAMES
+    from psidesign.budget.error_budget import breakdown_terms, compute_budget
+    from psidesign.definitions.scenario import scenario_for
+
+    own = load_system(document["system"])
+    today = compute_budget(own, scenario_for(own, document["scenario"]))
+    now = breakdown_terms(today)
+    formulas = {term.name: term.formula for term in today.terms}
     names = [t.replace("_", "-") for t in BREAKDOWN_TERMS] + ["the run's own residual"]
     simulated = [f"{document[f'{t}_nm']:.1f}" for t in BREAKDOWN_TERMS]
     budgeted = [f"{document[f'budget_{t}_nm']:.1f}" for t in BREAKDOWN_TERMS]
+    current = [f"{now[f'budget_{t}_nm']:.1f}" for t in BREAKDOWN_TERMS]
+    ratios = [
+        f"{now[f'budget_{t}_nm'] / document[f'{t}_nm']:.2f}" if document[f"{t}_nm"] > 0 else ""
+        for t in BREAKDOWN_TERMS
+    ]
+    rest = "; ".join(
+        f"{term.name}: {term.formula}" for term in today.terms if term.name not in NAMES.values()
+    )
+    formula = [formulas[NAMES[t]] for t in BREAKDOWN_TERMS if t in NAMES] + [rest, "", ""]
     return HtmlTable(
         f"Error breakdown of {document['system']} in {document['scenario']} "
-        f"({document['duration_s']:g} s): simulated against the budget [nm]",
+        f"({document['duration_s']:g} s): simulated against the budget [nm], the budget as the "
+        "breakdown recorded it and as its definition (without overrides) gives it today",
         {
             "term": names,
             "simulated": [*simulated, f"{document['simulated_nm']:.1f}"],
-            "budget": [*budgeted, ""],
+            "budget (recorded)": [*budgeted, ""],
+            "budget (today)": [*current, ""],
+            "today / simulated": [*ratios, ""],
+            "formula, reference and assumption (today)": formula,
         },
-        ("simulated", "budget"),
+        ("simulated", "budget (recorded)", "budget (today)", "today / simulated"),
     )
 
 

@@ -22,10 +22,10 @@ from psisim.cli.products import EXPOSURE_HELP
 def breakdown(args: argparse.Namespace) -> int:
     import json
 
-    from psidesign.budget.error_budget import compute_budget
+    from psidesign.budget.error_budget import breakdown_terms, compute_budget
     from psisim.config import simulation_config
     from psisim.engines import fast
-    from psisim.studies.breakdown import breakdown, budget_terms
+    from psisim.studies.breakdown import breakdown
 
     system, scenario, _ = request_of(args, args.scenario).definition()
     config = simulation_config(system, scenario, args.duration)
@@ -46,7 +46,7 @@ def breakdown(args: argparse.Namespace) -> int:
         progress=lambda line: print(f"psisim breakdown: {line}", file=sys.stderr),
     )
     result = {"system": config.system, "scenario": config.scenario, "duration_s": config.duration}
-    result |= terms | budget_terms(compute_budget(system, scenario))
+    result |= terms | breakdown_terms(compute_budget(system, scenario))
     if args.format == "json":
         print(json.dumps(result, indent=2))
         return 0

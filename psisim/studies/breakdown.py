@@ -34,19 +34,9 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from psidesign.budget.error_budget import NOISE_TERM
-
 #: Steps between the servo-lag's settled steps, and the frames each is iterated (at gain 0.4,
 #: (1 - 0.4)^12 = 0.2% of a step's error left; an order of magnitude below the terms).
 SETTLE_EVERY, SETTLE_ITERATIONS = 20, 12
-
-#: The terms, in the order the budget lists them, with the budget's term names.
-TERMS = {
-    "fitting": "DM fitting",
-    "servo_lag": "servo-lag",
-    "aliasing": "WFS aliasing",
-    "noise": NOISE_TERM,
-}
 
 
 class DMFit:
@@ -148,15 +138,3 @@ def breakdown(config, store, engine, steps: int, burn_in: int, progress=None) ->
     terms["total_nm"] = math.sqrt(sum(value**2 for value in terms.values()))
     terms["simulated_nm"] = math.sqrt(full["residual"]) * 1e9
     return terms
-
-
-def budget_terms(budget) -> dict:
-    """The analytic budget's values of the same terms [nm], ``other`` the quadrature sum of its
-    remaining terms (static aberrations, tip/tilt), and its total."""
-    values = {term.name: term.wfe_nm for term in budget.terms}
-    result = {f"budget_{key}_nm": values.get(name, 0.0) for key, name in TERMS.items()}
-    result["budget_other_nm"] = math.sqrt(
-        sum(value**2 for name, value in values.items() if name not in TERMS.values())
-    )
-    result["budget_total_nm"] = budget.total_wfe_nm
-    return result

@@ -181,6 +181,13 @@ def test_the_report_shows_a_breakdown_beside_the_budget(tmp_path):
     assert "Error breakdown of keck2 in keck-validation (1 s)" in html
     for value in ("10.0", "22.0", "16.5"):  # fitting simulated, aliasing budget, the run's own
         assert f">{value}<" in html
+    # Beside them, the budget as its definition gives it today, its ratio to the simulated
+    # term and its formula with its stated limit.
+    system = load_system("keck2")
+    today = {t.name: t for t in compute_budget(system, scenario_for(system, None)).terms}
+    fitting = today["DM fitting"]
+    assert f">{fitting.wfe_nm:.1f}<" in html and f">{fitting.wfe_nm / 10.0:.2f}<" in html
+    assert "Its limit: the pupil&#39;s edges" in html
 
 
 @pytest.mark.parametrize(
