@@ -426,16 +426,17 @@ def compute_budget(
         Term(
             "WFS aliasing",
             math.sqrt(grid.integrate(aliasing)),
-            "slope-sensor aliasing of the spectrum beyond the reconstructor's sampling "
-            f"d_r = {controlled_pitch:.3f} m into the band it controls, through the loop's noise "
+            "the pyramid's aliasing of the spectrum beyond the reconstructor's sampling "
+            f"d_r = {controlled_pitch:.3f} m into the band it controls, (s(f_k)/s(f))^2 with its "
+            "sensitivity s a slope sensor's below f_s and 1 above, through the loop's noise "
             f"transfer (von Karman L0 = {model.outer_scale:g} m): the {control.basis} "
             "reconstructor returns one command per "
             + ("actuator" if controlled_share == 1 else f"mode, {controlled_share:g} of the DM's")
             + f", so the pyramid's finer sampling (d_s = D/{wfs.pupil_px} = {wfs_pitch:.3f} m) "
             "reads what lies between that band and its own Nyquist into it; TIPTOP's pyramid "
-            "model, sub-apertures of the DM's pitch. Its limit: a pyramid sampling far finer "
-            "than its DM is over-read (Keck II's, 1.9x: 1.38x psisim's breakdown; PSI-Red's, "
-            "1.3x: 0.89x)",
+            "model, sub-apertures of the DM's pitch. Its limit: the pyramid's pixels, finer "
+            "than the DM's pitch, average less than a sub-aperture of that pitch would "
+            "(psisim's breakdown: 0.70x for PSI-Red's 1.3x finer pixels; 1.16x for Keck II)",
         ),
         Term(
             NOISE_TERM,
@@ -469,7 +470,7 @@ def compute_budget(
             f"{piston_nm:g} nm = 2 x {piston_nm / 2:g} nm RMS on the primary, after the DM's "
             f"best fit: {piston_fit:.1f} nm outside the DM's band (segments as squares of "
             f"{segment_area:.3g} m^2, d = {pitch:.3f} m) and {math.sqrt(piston_aliased):.1f} nm "
-            "the WFS aliases into it"
+            "the pyramid aliases into it, as it does the turbulence"
             if piston_nm > 0
             else "none in this scenario",
         )

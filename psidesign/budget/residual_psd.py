@@ -9,14 +9,16 @@ here for one layer (the spectra of several are the c_i-weighted sums):
   pitch), and, for a reconstructor that controls a narrower band (a modal one keeping a share of
   the DM's modes), the whole turbulence between the two bands;
 - inside it, the turbulence left by the loop, W(f) |E(f . v)|^2 (servo-lag);
-- the aliasing of the spectrum beyond the reconstructor's sampling d_r into the band, for a slope
-  sensor, sum over k != 0 of (f . f_k)^2 / |f|^4 sinc^2(d_r f_kx) sinc^2(d_r f_ky) W(f_k)
-  |N(f_k . v)|^2 with f_k = f + k / d_r. The reconstructor returns one command per actuator of
-  the band it controls: whatever finer sampling the pyramid has (PSI-Red's 156 pixels for 120
-  actuators), what lies between the controlled band's edge 1 / (2 d_r) and the pyramid's Nyquist
-  is read into the band as a sensor of pitch d_r would read it (d_r = d for a zonal
-  reconstructor; this is how TIPTOP models a pyramid, with sub-apertures of the DM's pitch,
-  Neichel et al. 2024, SPIE 13097, 130972Y);
+- the aliasing of the spectrum beyond the reconstructor's sampling d_r into the band, for the
+  modulated pyramid, sum over k != 0 of (s(f_k) / s(f))^2 sinc^2(d_r f_kx) sinc^2(d_r f_ky)
+  W(f_k) |N(f_k . v)|^2 with f_k = f + k / d_r and s the pyramid's sensitivity (a slope sensor's
+  below f_s, 1 above, as for the noise below; a slope sensor's (f . f_k)^2 / |f|^4 would
+  amplify the aliasing at low f as the pyramid does not). The reconstructor returns one command
+  per actuator of the band it controls: whatever finer sampling the pyramid has (PSI-Red's 156
+  pixels for 120 actuators), what lies between the controlled band's edge 1 / (2 d_r) and the
+  pyramid's Nyquist is read into the band as a sensor of pitch d_r would read it (d_r = d for a
+  zonal reconstructor; this is how TIPTOP models a pyramid, with sub-apertures of the DM's
+  pitch, Neichel et al. 2024, SPIE 13097, 130972Y);
 - the photon noise of a modulated pyramid of modulation radius m lambda / D: a slope sensor of
   gradient noise sigma_g (rad/m) per sub-aperture below f_s = (pi / 2) m / D, where its phase
   sensitivity (2 / pi) f D / m reaches 1, and a phase sensor of that unit sensitivity above it
@@ -24,8 +26,8 @@ here for one layer (the spectra of several are the c_i-weighted sums):
   loop's noise gain;
 - random static segment pistons of RMS sigma on segments of area A_s (equal-area squares),
   sigma^2 A_s sinc^2(a fx) sinc^2(a fy), a = sqrt(A_s): outside the controlled band as it is,
-  inside it only what the slope sensor aliases from beyond its sampling (the integrator removes a
-  static error it measures).
+  inside it only what the pyramid aliases from beyond the reconstructor's sampling (the
+  integrator removes a static error it measures).
 
 All spectra are returned in nm^2 m^2 of wavefront on a regular grid of spatial frequencies, so
 they can be summed, integrated (sum x step^2) or turned into a coronagraphic halo.
@@ -171,14 +173,23 @@ def servo_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     return np.where(inside, _turbulence_nm2(grid.fx, grid.fy, model) * left, 0.0)
 
 
+def pyramid_sensitivity(frequency: np.ndarray, model: AOModel) -> np.ndarray:
+    """The modulated pyramid's phase sensitivity at spatial frequencies |f| [1/m]: a slope
+    sensor's, |f| / f_s, below `saturation_frequency` f_s, 1 above it (Verinaud 2004, Opt.
+    Commun. 233, 27; Conan's filter in TIPTOP), as a scalar sensor."""
+    return np.minimum(np.asarray(frequency, float) / saturation_frequency(model), 1.0)
+
+
 def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndarray:
     """A spectrum (a function of fx, fy [nm^2 m^2]) beyond the reconstructor's sampling d_r,
-    aliased into the band by a slope sensor: sum over k != 0 of (f . f_k)^2 / |f|^4
-    sinc^2(d_r f_kx) sinc^2(d_r f_ky) spectrum(f_k) temporal(f_k), with f_k = f + k / d_r and
-    the loop's transfer ``temporal``."""
+    aliased into the band by the pyramid: sum over k != 0 of (s(f_k) / s(f))^2
+    sinc^2(d_r f_kx) sinc^2(d_r f_ky) spectrum(f_k) temporal(f_k), with f_k = f + k / d_r, s the
+    pyramid's sensitivity (`pyramid_sensitivity`: what it measures of f_k is read as f) and the
+    loop's transfer ``temporal``; below 1 / D (piston and tilt) nothing is reconstructed."""
     inside = controlled(grid, model)
     fx, fy = grid.fx[inside], grid.fy[inside]
-    f2 = fx**2 + fy**2
+    read = pyramid_sensitivity(np.hypot(fx, fy), model)
+    reconstructed = np.hypot(fx, fy) >= 1 / model.diameter
     total = np.zeros_like(fx)
     sampling = model.actuator_pitch
     spacing = 1 / sampling
@@ -188,8 +199,9 @@ def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndar
             if m == 0 and n == 0:
                 continue
             kx, ky = fx + m * spacing, fy + n * spacing
+            measured = pyramid_sensitivity(np.hypot(kx, ky), model)
             projection = np.divide(
-                (fx * kx + fy * ky) ** 2, f2**2, where=f2 > 0, out=np.zeros_like(f2)
+                measured**2, read**2, where=reconstructed, out=np.zeros_like(read)
             )
             averaging = np.sinc(sampling * kx) ** 2 * np.sinc(sampling * ky) ** 2
             total += projection * averaging * spectrum(kx, ky) * temporal(kx, ky)
@@ -202,7 +214,7 @@ _ALIASING_ORDERS = 3
 
 
 def aliasing_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """Spectrum beyond the reconstructor's sampling aliased into the band by a slope sensor, in
+    """Spectrum beyond the reconstructor's sampling aliased into the band by the pyramid, in
     closed loop."""
     return _aliased(
         grid,
@@ -242,8 +254,8 @@ def _piston_spectrum(fx, fy, model: AOModel) -> np.ndarray:
 def piston_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     """Random static segment pistons, as equal-area square segments: outside the controlled band
     their spectrum itself; inside it, where the integrator removes what the WFS measures, the
-    part beyond the WFS sampling that the sensor aliases into the band (a static error: the
-    loop's transfer at zero frequency is 1)."""
+    part beyond the reconstructor's sampling that the pyramid aliases into the band (a static
+    error: the loop's transfer at zero frequency is 1)."""
     if model.segment_piston == 0 or model.segment_area == 0:
         return np.zeros_like(grid.fx)
     outside = np.where(controlled(grid, model), 0.0, _piston_spectrum(grid.fx, grid.fy, model))
