@@ -86,3 +86,21 @@ def test_a_coupling_outside_zero_to_one_is_refused(coupling):
         load_system("psi-red", [f"dm.coupling={coupling}"])
     with pytest.raises(ValueError, match="coupling"):
         dm_fitting.influence_sigma(0.25, float(coupling))
+
+
+def test_a_modal_reconstructor_keeping_fewer_modes_leaves_the_turbulence_between_the_bands():
+    """Keeping half the DM's modes controls the band of pitch d / sqrt(0.5): the fitting term
+    adds the turbulence between that band and the DM's, as an ideal square band would leave it,
+    and the aliasing is read at the wider pitch."""
+    zonal = _fitting()
+    modal = _fitting(["control.basis=modal", "control.modal_cutoff=0.5"])
+    p = PSI_RED
+    between = turbulence.square_band_residual_variance(
+        p["r0"], p["outer_scale"], math.sqrt(0.5) * 0.5 / p["pitch"]
+    ) - turbulence.square_band_residual_variance(p["r0"], p["outer_scale"], 0.5 / p["pitch"])
+    expected = math.hypot(zonal.wfe_nm, math.sqrt(between) * 500 / (2 * math.pi))
+    assert modal.wfe_nm == pytest.approx(expected, rel=1e-4)  # r0 rounded in PSI_RED
+    system = load_system("psi-red", ["control.basis=modal", "control.modal_cutoff=0.5"])
+    terms = compute_budget(system, scenario_for(system, None)).terms
+    aliasing = next(t for t in terms if t.name == "WFS aliasing")
+    assert f"d_r = {0.25 / math.sqrt(0.5):.3f} m" in aliasing.formula
