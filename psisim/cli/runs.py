@@ -112,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
         request=None if request is None else request.to_dict(),
     )
     if plan.kept:
+        from psisim.products.report_section import section_is_current, write_report_section
+
+        if not section_is_current(args.out):  # made by an older psisim: remade, the run kept
+            write_report_section(args.out)
         print(f"{args.out}: the complete run of this configuration is kept as it is")
         return 0
     config = plan.config

@@ -379,6 +379,19 @@ def report_section(images, folder: Path, against=None) -> dict:
     }
 
 
+def section_is_current(run_folder) -> bool:
+    """Whether a run folder's report section was made in this `SECTION_FORMAT` for its run."""
+    path = section_path(run_folder)
+    try:
+        section = json.loads(path.read_text())
+        record = json.loads((Path(run_folder) / "run.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return section.get("format") == SECTION_FORMAT and section.get("config_hash") == record.get(
+        "config_hash"
+    )
+
+
 def write_report_section(run_folder, against=None) -> Path:
     """Make (or remake) a complete run's report section, with ``against`` another complete run
     to compare its contrast with; returns the section file."""

@@ -30,6 +30,7 @@ from psisim.control.controllers import Integrator
 from psisim.engines import reference
 from psisim.engines.loop import LoopOptions
 from psisim.optics.pupil_modes import remove_modes
+from psisim.products.report_section import SECTION_FORMAT
 
 SMALL = ["dm.actuators_across=12", "wfs.pupil_px=24", "wfs.modulation_steps=8"]
 NO_TURBULENCE = [
@@ -402,6 +403,14 @@ def test_reuse_keeps_a_complete_run_of_the_same_configuration(tmp_path, store):
     assert again.returncode == 0, again.stderr
     assert again.stdout.strip() == f"{out}: the complete run of this configuration is kept as it is"
     assert (out / "run.json").read_bytes() == record  # nothing simulated, nothing rewritten
+    # A section made by an older psisim is remade (what `make run` reports), the run kept.
+    section = out / "report" / "section.json"
+    old = json.loads(section.read_text()) | {"format": 2}
+    section.write_text(json.dumps(old))
+    third = _psisim(*_run_args(out, store, "--duration", "0.02", "--reuse"))
+    assert third.returncode == 0, third.stderr
+    assert json.loads(section.read_text())["format"] == SECTION_FORMAT
+    assert (out / "run.json").read_bytes() == record
     other = _psisim(*_run_args(out, store, "--duration", "0.03", "--reuse"))
     assert other.returncode == 2
     assert "holds a run of another configuration" in other.stderr
