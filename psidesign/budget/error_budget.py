@@ -2,11 +2,15 @@
 
 Terms, each a wavefront error in nm (independent of wavelength, since r0 scales as lambda^(6/5)):
 
-- **fitting**: kappa (d / r0)^(5/3) rad^2 at 500 nm, with d = D / N the projected actuator pitch
-  and kappa = 0.28 for Gaussian influence functions (Hudgin 1977, JOSA 67, 393); scales as
-  d^(5/6) in nm. The ideal mirror that corrects the square band exactly (the von Karman spectrum
-  outside it, `turbulence.square_band_residual_variance`, kappa = 0.231 for Kolmogorov) is
-  stated beside it as the lower bound.
+- **fitting**: the least-squares fit of the system's own DM, its Gaussian influence functions at
+  ``[dm] coupling``, to von Karman turbulence (`psidesign.budget.dm_fitting`; PSI-Red's
+  kappa = 0.284 in kappa (d / r0)^(5/3), d = D / N the projected actuator pitch), or a
+  ``[budget] fitting_coefficient`` kappa when the definition gives one; Hudgin's 0.28 (1977,
+  JOSA 67, 393) and the ideal mirror that corrects the square band exactly (the von Karman
+  spectrum outside it, `turbulence.square_band_residual_variance`, kappa = 0.231 for
+  Kolmogorov), the lower bound, are stated beside it. A modal reconstructor keeping a share c of
+  the DM's modes controls the band of pitch d / sqrt(c): the turbulence between the two bands is
+  added.
 - **servo-lag**: the turbulence inside the DM's band through the integrator's rejection,
   W(f) |E(f . v)|^2 under frozen flow, integrated (`psidesign.budget.residual_psd.servo_psd`): the
   corrected band only reaches temporal frequencies v / (2 d), far below the loop's bandwidth, so
@@ -15,7 +19,9 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   cut-off that the fitting term holds, is stated beside it (f_3dB from
   `psidesign.budget.control_loop`).
 - **aliasing** and **photon noise**: the integrals over the controlled band of the Fourier model
-  of `psidesign.budget.residual_psd`. The noise of a modulated pyramid is that of a slope sensor
+  of `psidesign.budget.residual_psd`. Aliasing is the pyramid's (its sensitivity below) of what
+  lies beyond the reconstructor's sampling, the DM's pitch for a zonal one. The noise of a
+  modulated pyramid is that of a slope sensor
   at low spatial frequencies: its geometric response to a tilt theta is (2/pi) arcsin(theta /
   alpha) for a modulation radius alpha (Ragazzoni 1996, J. Mod. Opt. 43, 289; Verinaud 2004, Opt.
   Commun. 233, 27), so the gradient noise per sub-aperture is sigma_g = (2 pi / lambda) (pi alpha
@@ -24,10 +30,10 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   model would be optimistic there).
 - **segment piston** and **power-law phase screen**: static errors, what remains after the DM's
   best fit (`psidesign.budget.static_aberrations`: the part of their spectrum outside the DM's
-  band, since an integrator removes a static error inside it). Segment pistons are given as a
-  surface RMS on the primary, the wavefront error is twice that (the paper's Keck tuning is 120 nm
-  on the primary); of Keck II's 240 nm the DM leaves 90 nm (85 nm outside its band,
-  31 nm aliased into it).
+  band, since an integrator removes a static error inside it, and what the pyramid aliases into
+  it). Segment pistons are given as a surface RMS on the primary, the wavefront error is twice
+  that (the paper's Keck tuning is 120 nm on the primary); of Keck II's 240 nm the DM leaves
+  90.5 nm (85 nm outside its band, 32 nm aliased into it).
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
   as in the paper; kept, its upper bound, the von Karman Z-tilt of both axes
   (`psidesign.budget.turbulence.tilt_variance`): there is no tip/tilt loop, and the DM loop,
