@@ -33,7 +33,8 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   band, since an integrator removes a static error inside it, and what the pyramid aliases into
   it). Segment pistons are given as a surface RMS on the primary, the wavefront error is twice
   that (the paper's Keck tuning is 120 nm on the primary); of Keck II's 240 nm the DM leaves
-  90.5 nm (85 nm outside its band, 32 nm aliased into it).
+  100 nm (93.5 nm outside its band, 36 nm aliased into it; segments of the area of
+  ``[telescope] segment_size`` hexagons).
 - further **static** terms as numbers; **tip/tilt** is excluded when the turbulence has it removed,
   as in the paper; kept, its upper bound, the von Karman Z-tilt of both axes
   (`psidesign.budget.turbulence.tilt_variance`): there is no tip/tilt loop, and the DM loop,
@@ -386,7 +387,7 @@ def compute_budget(
     slope_noise = math.pi**2 * modulation / (diameter * math.sqrt(photons_per_subaperture))
     budget = system.budget
     piston_nm = 2 * scenario.aberrations.segment_piston_rms_on_primary.to_value(u.nm)
-    segment_area = area / telescope.segments if telescope.segments else 0.0
+    segment_area = telescope.segment_area
     model = residual_psd.AOModel(
         diameter=diameter,
         actuator_pitch=controlled_pitch,
@@ -475,7 +476,8 @@ def compute_budget(
             math.sqrt(piston_fit**2 + piston_aliased),
             f"{piston_nm:g} nm = 2 x {piston_nm / 2:g} nm RMS on the primary, after the DM's "
             f"best fit: {piston_fit:.1f} nm outside the DM's band (segments as squares of "
-            f"{segment_area:.3g} m^2, d = {pitch:.3f} m) and {math.sqrt(piston_aliased):.1f} nm "
+            f"their area, {segment_area:.3g} m^2, d = {pitch:.3f} m) and "
+            f"{math.sqrt(piston_aliased):.1f} nm "
             "the pyramid aliases into it, as it does the turbulence"
             if piston_nm > 0
             else "none in this scenario",

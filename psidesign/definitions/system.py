@@ -56,6 +56,19 @@ class Telescope:
     exit_pupil_distance: u.Quantity = spec("length", math.inf * u.m, infinite=True)
     #: Number of primary-mirror segments (492 for TMT, 36 for Keck), for segment-piston errors.
     segments: int | None = spec("count", None)
+    #: The hexagonal segments' size corner to corner (their area is 3 sqrt(3) / 8 of its square);
+    #: without it a segment is the circle's area over ``segments``.
+    segment_size: u.Quantity | None = spec("length", None)
+
+    @property
+    def segment_area(self) -> float:
+        """One segment's area [m^2] (0 without segments)."""
+        if not self.segments:
+            return 0.0
+        if self.segment_size is not None:
+            return 3 * math.sqrt(3) / 8 * self.segment_size.to_value(u.m) ** 2
+        return math.pi / 4 * self.diameter.to_value(u.m) ** 2 / self.segments
+
     #: The simulator's model of the segmented pupil (HCIPy's make_keck_aperture or
     #: make_tmt_aperture).
     aperture: str | None = spec("text", None, choices=("keck", "tmt"))

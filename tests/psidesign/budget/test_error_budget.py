@@ -275,14 +275,19 @@ def _keck_dm(actuators, pupil_px):
 
 def test_keck_segment_piston_term_is_what_the_dm_fit_leaves():
     """Issue 17: the budget counted all 240 nm of Keck II's pistons as uncorrected. The term is
-    now the part of their spectrum outside the DM's band: 85 nm. Psisim's own pistons projected on
-    its 21 x 21 Gaussian influence functions over the segmented pupil (160 px, 0.07 m pixels, five
-    draws) leave 69 nm; the band-limited model is the upper of the two (a Gaussian mirror bends
-    across a segment edge a little faster than its band), within 25%."""
+    now the part of their spectrum outside the DM's band, on segments of the pupil's own area
+    (issue 30: HCIPy's 1.8 m hexagons, 2.10 m^2, not the circle's area over 36, 2.62): 93.5 nm.
+    Psisim's own pistons projected on its 21 x 21 Gaussian influence functions over the
+    segmented pupil (160 px, 0.07 m pixels, five draws) leave 69 nm; the band-limited model is
+    the upper of the two (the simulation's pupil resolves the segments' edges poorly: it sees less
+    of them at coarser sampling, the validation page; and a Gaussian mirror bends across a
+    segment edge a little faster than its band), within 30%."""
     from psisim.disturbances.aberrations import segment_pistons
     from psisim.optics import pupils
 
-    term = static_aberrations.segment_piston_residual(240, 10.95**2 * math.pi / 4 / 36, 10.95 / 21)
+    area = load_system("keck2").telescope.segment_area
+    assert area == pytest.approx(3 * math.sqrt(3) / 8 * 1.8**2)
+    term = static_aberrations.segment_piston_residual(240, area, 10.95 / 21)
     assert 80 < term < 100  # far below the 240 nm the pistons put in
     assert _terms(_budget("keck2"))["segment piston (static)"] > term  # and what is aliased
     config, grid, aperture, influence = _keck_dm(21, 160)
@@ -295,7 +300,7 @@ def test_keck_segment_piston_term_is_what_the_dm_fit_leaves():
         )
         for seed in range(5)
     ]
-    assert 0.75 * term < np.mean(residuals) < term
+    assert 0.7 * term < np.mean(residuals) < term
 
 
 @pytest.mark.parametrize("exponent", [-2, -3])
