@@ -21,7 +21,7 @@ of the pupil are neither made nor fitted by the DM (the loop keeps its commands 
 and piston does not matter): the in-band component below 1 / D is left out (TIPTOP's piston
 filter does the same at the pupil's scale).
 
-The coefficient kappa = sigma^2 / (d / r0)^(5/3) that results is 0.27 for PSI-Red and 0.25 for
+The coefficient kappa = sigma^2 / (d / r0)^(5/3) that results is 0.284 for PSI-Red and 0.257 for
 Keck II at 15% coupling (with L0 = 80 m; 0.28 is Hudgin's for Gaussian influence functions,
 Hudgin 1977, JOSA 67, 393, and 0.231 that of the ideal square band). Its dependence on r0 and L0
 is that of the turbulence's spectrum at the scale of d: a ratio to (d / r0)^(5/3), not a
@@ -58,23 +58,26 @@ def influence_transfer(frequency: np.ndarray, pitch: float, coupling: float) -> 
 
 
 def _replica_sums(fx, fy, pitch, coupling, r0, outer_scale, diameter):
-    """S = sum_k H_k^2 and Q = sum_k H_k^2 W_k over the replicas of the band's frequency
-    (fx, fy) folded into the band, the in-band component below 1 / D left out."""
+    """Over the replicas of the band's frequency (fx, fy) folded into the band, the in-band
+    component below 1 / D left out: S = sum_k H_k^2, Q = sum_k H_k^2 W_k, sum_k W_k, and the
+    mask of that component."""
     fold_x = (fx + 0.5 / pitch) % (1 / pitch) - 0.5 / pitch
     fold_y = (fy + 0.5 / pitch) % (1 / pitch) - 0.5 / pitch
     low = np.hypot(fold_x, fold_y) < 1 / diameter
     total_h2 = np.zeros_like(fold_x)
     weighted = np.zeros_like(fold_x)
+    total = np.zeros_like(fold_x)
     for kx in range(-REPLICAS, REPLICAS + 1):
         for ky in range(-REPLICAS, REPLICAS + 1):
-            gx, gy = fold_x + kx / pitch, fold_y + ky / pitch
-            h2 = influence_transfer(np.hypot(gx, gy), pitch, coupling) ** 2
-            spectrum = turbulence.phase_psd(np.hypot(gx, gy), r0, outer_scale)
+            radius = np.hypot(fold_x + kx / pitch, fold_y + ky / pitch)
+            h2 = influence_transfer(radius, pitch, coupling) ** 2
+            spectrum = turbulence.phase_psd(radius, r0, outer_scale)
             if kx == 0 and ky == 0:
                 spectrum = np.where(low, 0.0, spectrum)
             total_h2 += h2
             weighted += h2 * spectrum
-    return total_h2, weighted, low
+            total += spectrum
+    return total_h2, weighted, total, low
 
 
 def residual_psd(fx, fy, pitch, coupling, r0, outer_scale, diameter) -> np.ndarray:
@@ -82,7 +85,7 @@ def residual_psd(fx, fy, pitch, coupling, r0, outer_scale, diameter) -> np.ndarr
     (fx, fy) [cycles/m], in rad^2 m^2 at r0's wavelength: W - 2 H^2 W / S + H^2 Q / S^2 (the
     module's docstring), 0 below 1 / D inside the band."""
     fx, fy = np.asarray(fx, float), np.asarray(fy, float)
-    total_h2, weighted, low = _replica_sums(fx, fy, pitch, coupling, r0, outer_scale, diameter)
+    total_h2, weighted, _, low = _replica_sums(fx, fy, pitch, coupling, r0, outer_scale, diameter)
     radius = np.hypot(fx, fy)
     h2 = influence_transfer(radius, pitch, coupling) ** 2
     spectrum = turbulence.phase_psd(radius, r0, outer_scale)
@@ -102,24 +105,9 @@ def residual_variance(
     axis = (np.arange(math.ceil(0.5 / (pitch * step))) + 0.5) * step
     axis = axis[axis < 0.5 / pitch]
     fx, fy = np.meshgrid(axis, axis)
-    total_h2, weighted, low = _replica_sums(fx, fy, pitch, coupling, r0, outer_scale, diameter)
-    counted = np.zeros_like(fx)
-    for kx in range(-REPLICAS, REPLICAS + 1):
-        for ky in range(-REPLICAS, REPLICAS + 1):
-            spectrum = turbulence.phase_psd(
-                np.hypot(fx + kx / pitch, fy + ky / pitch), r0, outer_scale
-            )
-            if kx == 0 and ky == 0:
-                spectrum = np.where(low, 0.0, spectrum)
-            counted += spectrum
+    total_h2, weighted, counted, _ = _replica_sums(
+        fx, fy, pitch, coupling, r0, outer_scale, diameter
+    )
     left = 4 * float(np.sum(counted - weighted / total_h2)) * step**2
     beyond = turbulence.square_band_residual_variance(r0, outer_scale, (REPLICAS + 0.5) / pitch)
     return left + beyond
-
-
-def fitting_coefficient(
-    pitch: float, coupling: float, r0: float, outer_scale: float, diameter: float
-) -> float:
-    """kappa in kappa (d / r0)^(5/3): `residual_variance` over (d / r0)^(5/3)."""
-    variance = residual_variance(pitch, coupling, r0, outer_scale, diameter)
-    return variance / (pitch / r0) ** (5 / 3)
