@@ -146,15 +146,20 @@ def contrast_curve(
     )
 
 
-def halo_profile(frame: np.ndarray, separations_px, width_px: float, centre=None) -> np.ndarray:
-    """The azimuthal mean of ``frame`` over annuli ``width_px`` wide centred on each separation
-    [pixels] (the module's docstring), in the frame's units."""
-    frame = np.asarray(frame, dtype=float)
-    cy, cx = star_position(frame.shape) if centre is None else centre
-    y, x = np.indices(frame.shape)
+def halo_profile(frames: np.ndarray, separations_px, width_px: float, centre=None) -> np.ndarray:
+    """The azimuthal mean of ``frames`` ((ny, nx), or a stack (..., ny, nx)) over annuli
+    ``width_px`` wide centred on each separation [pixels] (the module's docstring), in the
+    frames' units: (S,) or (..., S). Each annulus is found once for the whole stack."""
+    frames = np.asarray(frames, dtype=float)
+    cy, cx = star_position(frames.shape[-2:]) if centre is None else centre
+    y, x = np.indices(frames.shape[-2:])
     radius = np.hypot(y - cy, x - cx)
-    return np.array(
-        [frame[np.abs(radius - r) < width_px / 2].mean() for r in np.asarray(separations_px)]
+    return np.stack(
+        [
+            frames[..., np.abs(radius - r) < width_px / 2].mean(axis=-1)
+            for r in np.asarray(separations_px)
+        ],
+        axis=-1,
     )
 
 
@@ -251,12 +256,8 @@ def median_contrast(
         ]
     )
     peak = float(np.max(off_axis_psf))
-    halos = np.array(
-        [
-            halo_profile(exposure, separations, fwhm_px) / (count * peak)
-            for exposure, count in zip(exposures, frames, strict=True)
-        ]
-    )
+    counts = np.asarray(frames, float)[:, None]
+    halos = halo_profile(exposures, separations, fwhm_px) / (counts * peak)
     return MedianContrast(
         separations * pixel_lambda_d, separations * pixel_arcsec, curves, exposure_s, halos
     )
