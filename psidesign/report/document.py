@@ -197,6 +197,14 @@ def _runs_summary(sections) -> HtmlTable | None:
 RUN_FILE, SECTION_FILE, SECTION_FORMAT = "run.json", "report/section.json", 3
 
 
+def section_is_current(section: dict, record: dict) -> bool:
+    """Whether a run's report section was made in this `SECTION_FORMAT` for the run its record
+    describes."""
+    return section.get("format") == SECTION_FORMAT and section.get("config_hash") == record.get(
+        "config_hash"
+    )
+
+
 def _read_json(path: Path, what: str) -> dict:
     try:
         document = json.loads(path.read_text("utf-8"))
@@ -231,9 +239,7 @@ def read_run_section(folder, system: System) -> RunSection:
             f"psisim section {folder}"
         )
     section = _read_json(path, "report section")
-    if section.get("format") != SECTION_FORMAT or section.get("config_hash") != record.get(
-        "config_hash"
-    ):
+    if not section_is_current(section, record):
         raise DesignError(
             f"{path}: made by another version or for another run; remake it with "
             f"psisim section {folder}"

@@ -380,16 +380,16 @@ def report_section(images, folder: Path, against=None) -> dict:
 
 
 def section_is_current(run_folder) -> bool:
-    """Whether a run folder's report section was made in this `SECTION_FORMAT` for its run."""
-    path = section_path(run_folder)
+    """Whether a run folder's report section is one the design report reads as its run's
+    (`psidesign.report.document.section_is_current`)."""
+    from psidesign.report import document
+
     try:
-        section = json.loads(path.read_text())
+        section = json.loads(section_path(run_folder).read_text())
         record = json.loads((Path(run_folder) / "run.json").read_text())
     except (OSError, ValueError):
         return False
-    return section.get("format") == SECTION_FORMAT and section.get("config_hash") == record.get(
-        "config_hash"
-    )
+    return document.section_is_current(section, record)
 
 
 def write_report_section(run_folder, against=None) -> Path:
