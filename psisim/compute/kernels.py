@@ -42,6 +42,25 @@ def _kernel(function):
     return run
 
 
+@numba.njit(fastmath=True, nogil=True, cache=True)
+def _transformed_rows(source, factors, per_row, first, count, columns, target):  # pragma: no cover
+    """target[j, first + i] = FFT_x(source[first + i, :] * factor)[columns[j]] for i < count:
+    the rows' products with their factor (``factors[first + i]`` when ``per_row``, else
+    ``factors[0]``), their transforms (ducc0's, through rocket-fft, one thread) and the kept
+    columns written out transposed, all in the core's cache."""
+    size = source.shape[1]
+    lines = np.empty((count, size), np.complex64)
+    for i in range(count):
+        line, factor = source[first + i], factors[first + i if per_row else 0]
+        for x in range(size):
+            lines[i, x] = line[x] * factor[x]
+    rocket_fft.c2c(lines, lines, np.array([1]), True, 1.0, 1)
+    for j in range(columns.size):
+        column, row = columns[j], target[j]
+        for i in range(count):
+            row[first + i] = lines[i, column]
+
+
 @_kernel
 def masked_row_pass(focal, mask, columns, block, out):  # pragma: no cover - compiled
     """out[b, j, y] = FFT_x(focal[b, y, :] * mask[y, :])[columns[j]]: the row transforms of one
@@ -49,24 +68,11 @@ def masked_row_pass(focal, mask, columns, block, out):  # pragma: no cover - com
     the kept detector columns only, stored transposed (column, then y) for `column_pass` (with
     one group and a unit column factor). Tasks of ``block`` rows as in `row_pass`."""
     batch, size = focal.shape[0], focal.shape[1]
-    kept = columns.size
     blocks = (size + block - 1) // block
-    axes = np.array([1])
     for task in numba.prange(batch * blocks):
         b = task // blocks
         first = (task % blocks) * block
-        count = min(block, size - first)
-        lines = np.empty((count, size), np.complex64)
-        for i in range(count):
-            source, factor = focal[b, first + i], mask[first + i]
-            for x in range(size):
-                lines[i, x] = source[x] * factor[x]
-        rocket_fft.c2c(lines, lines, axes, True, 1.0, 1)
-        target = out[b]
-        for j in range(kept):
-            column = columns[j]
-            for i in range(count):
-                target[j, first + i] = lines[i, column]
+        _transformed_rows(focal[b], mask, True, first, min(block, size - first), columns, out[b])
 
 
 #: What `column_pass` does with each modulation position's detector field E_k on the kept rows.
@@ -79,31 +85,19 @@ def row_pass(focal, factors, columns, block, out):  # pragma: no cover - compile
     pyramid's row transforms, one per distinct row factor g, on the kept detector columns only,
     stored transposed (column, then y) for the column pass.
 
-    Each task takes ``block`` rows of one field and one factor: their products, transforms
-    (ducc0's, through rocket-fft, one thread) and the kept columns written out stay in the
-    core's cache, so the products and the transposition cost no pass over memory of their own.
+    Each task takes ``block`` rows of one field and one factor (`_transformed_rows`): their
+    products, transforms and the kept columns written out stay in the core's cache, so the
+    products and the transposition cost no pass over memory of their own.
     """
     batch, size = focal.shape[0], focal.shape[1]
-    groups, kept = factors.shape[0], columns.size
+    groups = factors.shape[0]
     blocks = (size + block - 1) // block
-    axes = np.array([1])
     for task in numba.prange(batch * groups * blocks):
         b = task // (groups * blocks)
         g = (task // blocks) % groups
         first = (task % blocks) * block
         count = min(block, size - first)
-        lines = np.empty((count, size), np.complex64)
-        factor = factors[g]
-        for i in range(count):
-            source = focal[b, first + i]
-            for x in range(size):
-                lines[i, x] = source[x] * factor[x]
-        rocket_fft.c2c(lines, lines, axes, True, 1.0, 1)
-        target = out[b, g]
-        for j in range(kept):
-            column = columns[j]
-            for i in range(count):
-                target[j, first + i] = lines[i, column]
+        _transformed_rows(focal[b], factors[g : g + 1], False, first, count, columns, out[b, g])
 
 
 @_kernel
