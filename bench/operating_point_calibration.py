@@ -27,7 +27,7 @@ import numpy as np
 from psidesign.definitions.scenario import scenario_for
 from psidesign.definitions.system import load_system
 from psisim.config import simulation_config
-from psisim.control.calibration import CalibrationStore, default_store_path
+from psisim.control.calibration import CalibrationStore, default_store_path, invert_interaction
 from psisim.engines import fast
 from psisim.engines.assembly import _modal_factors, assemble, inverse_of, slaving_of
 
@@ -61,12 +61,8 @@ def _jacobian(parts, residual: np.ndarray) -> np.ndarray:
 def _reconstructor(config, parts, interaction: np.ndarray):
     """The loop's reconstructor of an interaction matrix, made as `assemble` makes its own."""
     slaving = slaving_of(config, parts) if config.valid_actuator_fraction > 0 else None
-    invert = inverse_of(config, parts, slaving)
-    if slaving is None:
-        matrix = np.asarray(invert(interaction, config.rcond), np.float32)
-    else:
-        driven = np.asarray((slaving.T @ interaction.T).T, dtype=interaction.dtype)
-        matrix = np.asarray(slaving @ invert(driven, config.rcond), dtype=np.float32)
+    inverse = inverse_of(config, parts, slaving)
+    matrix = invert_interaction(interaction, config.rcond, slaving, inverse).astype(np.float32)
     _modal_factors(config, parts, matrix)
     return parts.loop_reconstructor(matrix)
 

@@ -248,11 +248,17 @@ def calibrate(
     else:
         interaction = measure_interaction_matrix(columns, actuators, batches(), progress)
         store.save("interaction_matrix", interaction_key, interaction_matrix=interaction)
-    invert = inverse or hcipy.inverse_tikhonov
-    if slaving is None:
-        reconstructor = invert(interaction, rcond)
-    else:  # M S without a dense copy of S: (S^T M^T)^T
-        driven = np.asarray((slaving.T @ interaction.T).T, dtype=interaction.dtype)
-        reconstructor = np.asarray(slaving @ invert(driven, rcond), dtype=np.float32)
+    reconstructor = invert_interaction(interaction, rcond, slaving, inverse)
     store.save("reconstructor", key, reconstructor=reconstructor, reference_slopes=reference)
     return reconstructor, reference, False
+
+
+def invert_interaction(interaction: np.ndarray, rcond: float, slaving=None, inverse=None):
+    """The reconstructor of an interaction matrix (see `calibrate` for ``slaving`` and
+    ``inverse``): ``inverse(M, rcond)``, or with slaving S the driven actuators' inverse of
+    M S, spread back to every actuator, S R_d."""
+    invert = inverse or hcipy.inverse_tikhonov
+    if slaving is None:
+        return invert(interaction, rcond)
+    driven = np.asarray((slaving.T @ interaction.T).T, dtype=interaction.dtype)  # M S, sparse S
+    return np.asarray(slaving @ invert(driven, rcond), dtype=np.float32)
