@@ -7,7 +7,7 @@ defocus and random actuator patterns), and the calibrated reconstructor's return
 (its gain on the mode and what leaks into others). Needs the system's calibration in the store
 (`psisim calibrate --system psi-red`: about 10 minutes the first time).
 
-    .venv/bin/python bench/petal_response.py --system psi-red
+    .venv/bin/python bench/petal_response.py --system psi-red [--set wfs.pyramid_faces=3]
 """
 
 from __future__ import annotations
@@ -32,8 +32,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="psi-red")
     parser.add_argument("--petals", type=int, default=6, help="largest pupil fragments measured")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    system = load_system(args.system)
+    system = load_system(args.system, args.set)
     config = simulation_config(system, scenario_for(system, None), 0.01)
     grid, aperture, modes = pupil_of(config)
     influence = InfluenceMirror(make_deformable_mirror(config, grid, aperture)).influence.tocsc()
