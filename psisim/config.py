@@ -100,6 +100,9 @@ class SimulationConfig:
     wfs_read_noise: float = 0.0  # electrons RMS per pixel and frame, referred to the detected
     wfs_dark_electrons: float = 0.0  # per pixel and frame
     wfs_background_photons: float = 0.0  # sky and warm optics, per pixel and frame
+    #: The seed of the static and slowly evolving aberrations' draws (None: ``seed``'s): the
+    #: frames of an observation share their telescope and differ in their turbulence.
+    aberrations_seed: int | None = None
 
     @property
     def steps(self) -> int:
@@ -254,6 +257,7 @@ _ADDED_FIELDS = {
     "wfs_read_noise": 0.0,
     "wfs_dark_electrons": 0.0,
     "wfs_background_photons": 0.0,
+    "aberrations_seed": None,
 }
 
 

@@ -265,6 +265,24 @@ class Science:
 
 
 @dataclass(frozen=True)
+class Site:
+    """Where the telescope stands: what turns the sky on a pupil-tracking instrument
+    (`psisim.observing.sky_rotation`)."""
+
+    name: str = spec("text")
+    #: Geodetic latitude (north positive) and longitude (east positive).
+    latitude: u.Quantity = spec("latitude")
+    longitude: u.Quantity = spec("direction")
+    elevation: u.Quantity = spec("length")
+
+    def location(self):
+        """The site as an `astropy.coordinates.EarthLocation`."""
+        from astropy.coordinates import EarthLocation
+
+        return EarthLocation.from_geodetic(self.longitude, self.latitude, self.elevation)
+
+
+@dataclass(frozen=True)
 class Budget:
     """Which terms make up the AO error budget, with the static terms given as numbers."""
 
@@ -373,6 +391,7 @@ _SECTIONS: dict[str, type] = {
     "science": Science,
     "budget": Budget,
     "simulation": Simulation,
+    "site": Site,
 }
 _REQUIRED_SECTIONS = ("telescope",)
 _PACKAGE = "psidesign.budgets"
@@ -402,6 +421,7 @@ class System:
     science: Science | None = None
     budget: Budget = field(default_factory=Budget)
     simulation: Simulation = field(default_factory=Simulation)
+    site: Site | None = None
     #: The scenario used when none is named (a built-in scenario name or a path).
     default_scenario: str | None = None
     #: The system whose simulated runs validate this one's simulation against on-sky data (paper

@@ -111,6 +111,11 @@ def parse_value(kind: str, value: Any, where: str, *, choices: tuple = (), infin
         return _parse_emissivity(value, where)
     if kind == "surface brightness":
         return _parse_surface_brightness(value, where)
+    if kind == "latitude":
+        latitude = _parse_quantity("direction", value, where, infinite=False)
+        if abs(latitude.value) > 90:
+            raise DesignError(f"{where} = {value!r}: expected a latitude from -90 to +90 deg")
+        return latitude
     if kind in _UNITS:
         return _parse_quantity(kind, value, where, infinite=infinite)
     raise AssertionError(f"unknown value kind {kind!r}")  # a bug in a section declaration

@@ -432,6 +432,8 @@ def _tip_tilt_loop(config, parts: Parts, streams: dict, sensors: dict, noise: di
 def _disturbances(config, parts: Parts, layer_seeds, streams, options: LoopOptions, segments):
     """The turbulence, the non-atmospheric errors (and a static wavefront the options add)."""
     segments = segments if config.segment_piston_rms > 0 else None
+    if config.aberrations_seed is not None:  # the telescope's own draw, whatever the turbulence
+        streams = random_streams(config.aberrations_seed, len(config.layers))[1]
     aberrations_rng = np.random.default_rng(streams["aberrations"])
     disturbances = {
         "atmosphere": parts.atmosphere(Turbulence.of(config), parts.grid, layer_seeds, parts.modes),

@@ -99,6 +99,11 @@ def test_temperature_in_celsius_is_converted(definition_copy):
         ({'actuator_pitch = "1.5 mm"\n': ""}, r"kind = 'ellipse'.*needs 'actuator_pitch'"),
         ({"[relay]": "[relay"}, "not valid TOML"),
         (
+            {'latitude = "19.8327 deg"': 'latitude = "109.8 deg"'},
+            r"\[site\] latitude = '109.8 deg': expected a latitude from -90 to \+90 deg",
+        ),
+        ({'elevation = "4050 m"': 'elevation = "-4050 m"'}, "expected a positive length"),
+        (
             {'coating = "paper-primary"': 'coating = "paper-primary"\nusable_from = "1 um"'},
             "come from its coating 'paper-primary'",
         ),
