@@ -20,7 +20,7 @@ $(STAMP): requirements.lock pyproject.toml
 	PYTHONWARNINGS=ignore $(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
-# Test-only dependencies (VIP-HCI for the contrast cross-check): heavy, so not part of `make run`.
+# Test-only dependencies (Selenium for the report test, pytest-xdist): not part of `make run`.
 $(TEST_STAMP): $(STAMP) requirements-test.lock
 	$(BIN)/python -m pip install --quiet -r requirements.lock -r requirements-test.lock
 	touch $(TEST_STAMP)

@@ -1,4 +1,4 @@
-"""``psisim breakdown``, ``tune-piston`` and ``sweep``: studies made of several runs."""
+"""``psisim breakdown``, ``tune-piston``, ``sweep`` and ``observe``: studies of several runs."""
 
 from __future__ import annotations
 
@@ -132,8 +132,43 @@ def sweep(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def observe(args: argparse.Namespace) -> int:
+    import json
+
+    from psidesign.files import writable_folder
+    from psisim.observing.observation import load_observation
+    from psisim.observing.products import observe as run_observation
+    from psisim.studies.sweep import dask_client
+
+    observation = load_observation(args.sequence)  # checked before a cluster starts
+    store = calibration_store(args).root
+    out = writable_folder(args.out or Path("observations") / observation.name, "--out")
+    with dask_client(args.scheduler, args.workers) as client:
+        print(
+            f"{observation.name}: {observation.frames} frames of {observation.target_name}, "
+            f"{observation.epochs.rotation.to_value('deg'):.1f} deg of rotation; "
+            f"Dask dashboard {client.dashboard_link}",
+            file=sys.stderr,
+        )
+        summary = run_observation(
+            observation, out, client, store, lambda line: print(line, file=sys.stderr)
+        )
+    if args.format == "json":
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{out}: {summary['frames'] - len(summary['frames_failed'])} frames processed")
+        for name, values in summary["contrast_5_sigma"].items():
+            quoted = ", ".join(
+                f"{s} l/D {v:.2e}" if v is not None else f"{s} l/D -" for s, v in values.items()
+            )
+            print(f"  {name:12} 5-sigma contrast: {quoted}")
+        for row in summary["companions"]:
+            print(f"  companion {row['companion']} in {row['processing']}: S/N {row['snr']:.1f}")
+    return 1 if summary["frames_failed"] else 0
+
+
 def add_commands(commands) -> None:
-    """``breakdown``, ``tune-piston`` and ``sweep``."""
+    """``breakdown``, ``tune-piston``, ``sweep`` and ``observe``."""
     split = commands.add_parser(
         "breakdown",
         help="the simulation's own error breakdown: fitting, servo-lag, aliasing, noise and "
@@ -197,3 +232,17 @@ def add_commands(commands) -> None:
         "(default: $PSISIM_CALIBRATION_DIR or ~/.cache/psisim/calibration)",
     )
     grid.set_defaults(run=sweep)
+
+    sequence = commands.add_parser(
+        "observe",
+        help="an observing sequence with the sky's rotation: its frames as Dask tasks, then "
+        "median and PCA ADI (VIP-HCI), raw and post-processed 5-sigma contrast",
+    )
+    sequence.add_argument("sequence", metavar="SEQUENCE.toml", help="the observation")
+    add_cluster_options(sequence, " (default: a local one)")
+    sequence.add_argument(
+        "--out", metavar="DIR", help="observation folder (default: observations/NAME)"
+    )
+    add_calibration_dir(sequence)
+    add_format(sequence, note="; json: the 5-sigma curves at 2, 3, 5, 10 lambda/D, the S/N")
+    sequence.set_defaults(run=observe)

@@ -457,6 +457,15 @@ class Run:
             raise DesignError(f"{path}: not a psisim run record (no configuration)")
         return record
 
+    def holds_complete(self, config: SimulationConfig) -> bool:
+        """Whether the folder holds the complete run of ``config`` (one to keep, not redo)."""
+        record = self.record
+        return (
+            record is not None
+            and record.get("status") == "complete"
+            and record.get("config_hash") == config.config_hash
+        )
+
     def prepare(
         self,
         config: SimulationConfig,

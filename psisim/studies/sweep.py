@@ -203,23 +203,18 @@ def point_task(point: SweepPoint, folder: str, store_root: str, calibrated: str)
 
 def failed_row(point: SweepPoint, error: BaseException) -> dict:
     """The summary row of a point whose run failed, with the error on one line."""
-    return {"point": point.name, **point.assignments, "status": "failed", "error": _one_line(error)}
+    return {
+        "point": point.name,
+        **point.assignments,
+        "status": "failed",
+        "error": error_line(error),
+    }
 
 
-def _one_line(error: BaseException) -> str:
+def error_line(error: BaseException) -> str:
+    """A task's error on one line: a DesignError's own message, another with its type."""
     text = f"{type(error).__name__}: {error}" if not isinstance(error, DesignError) else str(error)
     return " ".join(text.split())
-
-
-def _complete(folder: Path, point: SweepPoint) -> bool:
-    from psisim.products.run import Run
-
-    record = Run(folder).record
-    return (
-        record is not None
-        and record.get("status") == "complete"
-        and record.get("config_hash") == point.config.config_hash
-    )
 
 
 def run_sweep(sweep: Sweep, out, client, store_root, report=print) -> list[dict]:
@@ -230,6 +225,8 @@ def run_sweep(sweep: Sweep, out, client, store_root, report=print) -> list[dict]
     ``report(text)`` receives progress lines (points done / running / failed).
     """
     from distributed import as_completed
+
+    from psisim.products.run import Run
 
     # Absolute paths: a worker's working folder is its own, not this process's.
     out, store_root = Path(out).resolve(), Path(store_root).resolve()
@@ -251,7 +248,7 @@ def run_sweep(sweep: Sweep, out, client, store_root, report=print) -> list[dict]
     pending = []
     for point in sweep.points:
         folder = out / point.name
-        if _complete(folder, point):
+        if Run(folder).holds_complete(point.config):
             rows[point.name] = summarise_run(folder, point.assignments)
         else:
             pending.append(point)

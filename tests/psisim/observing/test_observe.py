@@ -1,0 +1,117 @@
+"""`psisim observe`: an observing sequence's frames, their ADI processing and post-processed
+contrast, on a small Keck II (16 actuators, 32 px pupils, 12 modulation steps)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from astropy.io import fits
+from astropy.table import Table
+
+from psisim.engines import fast
+from psisim.observing import adi
+from psisim.observing.frames import assemble_cube, frame_folder
+from psisim.observing.observation import Companion, load_observation
+from psisim.observing.products import observe
+from psisim.studies.sweep import dask_client
+
+SEQUENCE = """name = "small"
+system = "keck2"
+seed = 5
+set = ["dm.actuators_across=16", "wfs.pupil_px=32", "wfs.modulation_steps=12"]
+
+[target]
+name = "theta Hya"
+ra = "09h14m21.86s"
+dec = "+02d18m51.4s"
+
+[sequence]
+night = "2020-12-27T10:00:00"
+hour_angles = ["-0.5 h", "0.5 h"]
+frames = 10
+frame_exposure = "0.2 s"
+
+[processing]
+pca_components = [2]
+"""
+
+
+@pytest.fixture(scope="module")
+def observed(tmp_path_factory):
+    """The sequence run on a local cluster of one worker; one frame's folder holds a run of
+    another configuration, which that frame's run refuses: it alone is lost."""
+    root = tmp_path_factory.mktemp("observe")
+    path = root / "small.toml"
+    path.write_text(SEQUENCE)
+    observation = load_observation(path)
+    out, store = root / "out", root / "calibration"
+    foreign = frame_folder(out, 3)
+    foreign.mkdir(parents=True)
+    other = dataclasses.replace(observation.frame_config(3), seed=1)
+    (foreign / "run.json").write_text(
+        json.dumps({"status": "complete", "config": other.to_dict(), "config_hash": "x"})
+    )
+    lines = []
+    with dask_client(None, 1) as client:
+        summary = observe(observation, out, client, store, lines.append)
+    return observation, out, summary, lines
+
+
+def test_frames_share_their_telescope_and_differ_in_their_turbulence(observed):
+    observation, *_ = observed
+    loops = [fast.build(observation.frame_config(i), None, calibrated=False) for i in (0, 1)]
+    aberrations = [loop.disturbances["aberrations"].wavefront(0.001) for loop in loops]
+    turbulence = [loop.disturbances["atmosphere"].phase(0.001) for loop in loops]
+    assert np.array_equal(aberrations[0], aberrations[1]) and np.std(aberrations[0]) > 0
+    assert not np.allclose(turbulence[0], turbulence[1])
+
+
+def test_a_failed_frame_loses_only_itself(observed):
+    observation, out, summary, lines = observed
+    assert list(summary["frames_failed"]) == ["3"]
+    assert "frame 3 failed" in "\n".join(lines)
+    with fits.open(out / "cube.fits") as hdus:
+        assert hdus[0].data.shape[0] == observation.frames - 1
+        angles = Table.read(hdus["ANGLES"])
+    assert 3 not in list(angles["frame"])
+    expected = observation.epochs.parallactic_angle.to_value("deg")
+    assert np.allclose(angles["parallactic_angle_deg"], np.delete(expected, 3))
+
+
+def test_post_processing_beats_the_raw_frames_and_finds_what_its_curve_says(observed):
+    # The done-when of issue 32: a companion at 5 lambda/D 3x above the PCA curve's 5-sigma
+    # contrast is found at S/N >= 5, one at a third of it is not. Measured at three position
+    # angles (this seed): S/N 14.3-16.0 at 3x, 2.4-4.6 at 1/3.
+    observation, out, summary, _ = observed
+    curves = Table.read(out / "contrast.ecsv")
+    at_5 = summary["contrast_5_sigma"]
+    assert at_5["pca-2"]["5"] < at_5["raw"]["5"] and at_5["median-adi"]["5"] < at_5["raw"]["5"]
+    beyond = np.asarray(curves["separation_lambda_d"]) >= 3
+    assert np.all(curves["contrast_median-adi"][beyond] <= curves["contrast_raw"][beyond])
+    status = {i: None for i in range(observation.frames) if i != 3}
+    limit = at_5["pca-2"]["5"]
+    snr = {}
+    for factor in (3, 1 / 3):
+        companion = Companion(5.0, factor * limit, 120.0)
+        cube = assemble_cube(dataclasses.replace(observation, companions=(companion,)), out, status)
+        image = adi.pca_adi(cube.with_companions, cube.angles_deg, ncomp=2)
+        snr[factor] = adi.companion_snr(image, cube, companion)
+    assert snr[3] >= 5 > snr[1 / 3], snr
+
+
+def test_bad_sequence_files_are_refused_before_anything_runs(tmp_path, run_cli):
+    for old, new, message in (
+        ("frames = 10", "frames = 0", "frames = 0: expected a positive whole number"),
+        ('"-0.5 h", "0.5 h"', '"0.5 h", "-0.5 h"', "the last (-0.5 h) must follow the first"),
+        ('ra = "09h14m21.86s"', 'ra = "nine"', "expected coordinates such as"),
+        ("pca_components = [2]", "pca_components = [12]", "need more than the sequence's 10"),
+        ('"0.5 h"]', '"13 h"]', "expected -12 to +12 h"),
+        ("[target]", "[targt]\n[target]", "unknown key 'targt'"),
+    ):
+        path = tmp_path / "bad.toml"
+        path.write_text(SEQUENCE.replace(old, new, 1))
+        result = run_cli("psisim", "observe", str(path), "--out", "out")
+        assert result.returncode == 2, (old, result.stderr)
+        assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists()
