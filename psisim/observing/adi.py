@@ -92,7 +92,7 @@ def contrast_5_sigma(cube: Cube, algorithm, options: dict):
 
 def companion_position(cube: Cube, companion: Companion) -> tuple[float, float]:
     """Its (x, y) [px] in a derotated (north up, east left) image."""
-    centre = cube.frames.shape[-1] // 2  # VIP's centre of an even frame
+    centre = cube.noiseless.shape[-1] // 2  # VIP's centre of an even frame
     radius = companion.separation_lambda_d / cube.pixel_lambda_d
     theta = math.radians(companion.position_angle_deg + 90)
     return centre + radius * math.cos(theta), centre + radius * math.sin(theta)

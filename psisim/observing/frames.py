@@ -7,7 +7,7 @@ the unaberrated PSF's peak per loop frame, as the runs write them), read as the 
 reads them when the scenario has ``noise = "detector"``, after the companions are added: each is
 the Lyot-stopped off-axis PSF, scaled to its contrast and turned with the sky (VIP's
 `cube_inject_companions`, on the parallactic angles), times the vortex's off-axis transmission at
-its separation (`vortex_transmission`).
+its separation (`vortex_transmission`); `Cube.observed` adds any companions to the frames read.
 """
 
 from __future__ import annotations
@@ -109,12 +109,13 @@ def vortex_transmission(config, separations_lambda_d, lyot_light: float) -> np.n
 
 @dataclass(frozen=True)
 class Cube:
-    """An observation's frames: (N, ny, nx) coronagraphic images without and with the
-    companions, their parallactic angles [deg], the star's off-axis image (the companions'
-    template, per frame's exposure), its flux in an aperture one FWHM across, the pixel scale."""
+    """An observation's frames as the runs made them: (N, ny, nx) noiseless coronagraphic
+    images, their parallactic angles [deg], the star's off-axis image (the companions'
+    template, per frame's exposure), its flux in an aperture one FWHM across, the pixel scale,
+    the vortex's transmission, and how the science detector reads each frame (None: noiseless).
+    """
 
-    frames: np.ndarray
-    with_companions: np.ndarray
+    noiseless: np.ndarray
     angles_deg: np.ndarray
     indices: np.ndarray
     template: np.ndarray
@@ -123,12 +124,42 @@ class Cube:
     pixel_arcsec: float
     pixel_lambda_d: float
     transmission: np.ndarray  # (2, n): separations [px] and the vortex's transmission
+    noises: tuple
+    exposure_s: float
+
+    @property
+    def frames(self) -> np.ndarray:
+        """The frames without companions, as read."""
+        return self.observed(())
+
+    def observed(self, companions) -> np.ndarray:
+        """The frames with ``companions`` on the sky (VIP's injection, on the parallactic
+        angles, times the vortex's transmission at each separation), then read by the detector
+        (the same draws of its noise whatever the companions)."""
+        import vip_hci
+
+        cube = self.noiseless
+        for companion in companions:
+            cube = vip_hci.fm.cube_inject_companions(
+                cube,
+                self.template / self.star_flux,
+                self.angles_deg,
+                flevel=companion.contrast * self.star_flux,
+                rad_dists=[companion.separation_lambda_d / self.pixel_lambda_d],
+                theta=companion.position_angle_deg + 90,  # VIP's from +x, ours from north (+y)
+                transmission=self.transmission,
+                verbose=False,
+            )
+        return np.array(
+            [
+                frame if noise is None else noise.read(frame[None], self.exposure_s)[0]
+                for noise, frame in zip(self.noises, cube, strict=True)
+            ]
+        )
 
 
 def assemble_cube(observation: Observation, out, status: dict) -> Cube:
     """The cube of the frames that ran (a failed frame is left out, with its angle)."""
-    import vip_hci
-
     from psisim.products.contrast import aperture_flux, star_position
     from psisim.products.exposures import read_run_images
 
@@ -141,48 +172,24 @@ def assemble_cube(observation: Observation, out, status: dict) -> Cube:
     star_flux = loop_frames * aperture_flux(
         first.off_axis_psf, star_position(template.shape), fwhm / 2
     )
-    angles = observation.epochs.parallactic_angle.to_value("deg")[indices]
-    clean = np.array([run.coronagraph.sum(axis=0) for run in images])
-    separations = np.arange(0.0, clean.shape[-1] / 2 * first.pixel_lambda_d, 0.25)
+    noiseless = np.array([run.coronagraph.sum(axis=0) for run in images])
+    separations = np.arange(0.0, noiseless.shape[-1] / 2 * first.pixel_lambda_d, 0.25)
     light = float(np.sum(first.off_axis_psf))
     transmission = np.array(
         [separations / first.pixel_lambda_d, vortex_transmission(first.config, separations, light)]
     )
-    with_companions = clean.copy()
-    normalised = _centred_template(template, fwhm) / star_flux
-    for companion in observation.companions:
-        with_companions = vip_hci.fm.cube_inject_companions(
-            with_companions,
-            normalised,
-            angles,
-            flevel=companion.contrast * star_flux,
-            rad_dists=[companion.separation_lambda_d / first.pixel_lambda_d],
-            theta=companion.position_angle_deg + 90,  # VIP's theta from +x; ours from north (+y)
-            transmission=transmission,
-            verbose=False,
-        )
-    if first.noise is not None:  # each frame as the science detector reads it
-        exposure_s = loop_frames * first.frame_s
-        clean, with_companions = (
-            np.array(
-                [
-                    run.noise.read(frame[None], exposure_s)[0]
-                    for run, frame in zip(images, cube, strict=True)
-                ]
-            )
-            for cube in (clean, with_companions)
-        )
     return Cube(
-        clean,
-        with_companions,
-        angles,
+        noiseless,
+        observation.epochs.parallactic_angle.to_value("deg")[indices],
         indices,
-        normalised * star_flux,
+        _centred_template(template, fwhm),
         star_flux,
         fwhm,
         first.pixel_arcsec,
         first.pixel_lambda_d,
         transmission,
+        tuple(run.noise for run in images),
+        loop_frames * first.frame_s,
     )
 
 

@@ -46,7 +46,7 @@ def _angles_table(observation: Observation, cube: Cube) -> Table:
     )
 
 
-def write_cube(out: Path, observation: Observation, cube: Cube) -> None:
+def write_cube(out: Path, observation: Observation, cube: Cube, observed: np.ndarray) -> None:
     header = fits.Header()
     header["OBJECT"] = observation.target_name
     header["PIXLAMD"] = (cube.pixel_lambda_d, "pixel [lambda/D]")
@@ -56,7 +56,7 @@ def write_cube(out: Path, observation: Observation, cube: Cube) -> None:
     hdus = fits.HDUList(
         [
             fits.PrimaryHDU(cube.frames, header),
-            fits.ImageHDU(cube.with_companions, name="COMPANIONS"),
+            fits.ImageHDU(observed, name="COMPANIONS"),
             fits.ImageHDU(cube.template, name="TEMPLATE"),
             fits.BinTableHDU(_angles_table(observation, cube), name="ANGLES"),
         ]
@@ -64,14 +64,14 @@ def write_cube(out: Path, observation: Observation, cube: Cube) -> None:
     _write_fits(out / "cube.fits", hdus)
 
 
-def process(observation: Observation, cube: Cube) -> tuple[dict, Table, Table]:
-    """Each processing's image of the frames with the companions, the curves (on the raw
-    curve's separations) and the companions' signal-to-noise."""
+def process(observation: Observation, cube: Cube, observed) -> tuple[dict, Table, Table]:
+    """Each processing's image of the frames with the companions (``observed``), the curves
+    (on the raw curve's separations) and the companions' signal-to-noise."""
     images, columns, rows = {}, {}, []
     separations = None
     for name, (algorithm, options) in adi.methods(observation.pca_components).items():
         angles = np.zeros_like(cube.angles_deg) if name == "raw" else cube.angles_deg
-        images[name] = algorithm(cube.with_companions, angles, **options)
+        images[name] = algorithm(observed, angles, **options)
         distance, contrast, throughput = adi.contrast_5_sigma(cube, algorithm, options)
         if separations is None:
             separations = distance
@@ -163,8 +163,9 @@ def observe(observation: Observation, out, client, store_root, report=print) -> 
         first = next((e for e in status.values() if e is not None), "none ran")
         raise DesignError(f"{observation.source}: fewer than two frames ran ({first})")
     cube = assemble_cube(observation, out, status)
-    write_cube(out, observation, cube)
-    images, curves, snr = process(observation, cube)
+    observed = cube.observed(observation.companions)
+    write_cube(out, observation, cube, observed)
+    images, curves, snr = process(observation, cube, observed)
     hdus = [fits.PrimaryHDU()] + [fits.ImageHDU(image, name=name) for name, image in images.items()]
     _write_fits(out / "processed.fits", fits.HDUList(hdus))
     for table, name in ((curves, "contrast.ecsv"), (snr, "companions.ecsv")):

@@ -28,7 +28,7 @@ dec = "+02d18m51.4s"
 
 [sequence]
 night = "2020-12-27T10:00:00"
-hour_angles = ["-0.5 h", "0.5 h"]
+hour_angles = ["-2 h", "2 h"]
 frames = 10
 frame_exposure = "0.2 s"
 
@@ -58,6 +58,7 @@ def observed(tmp_path_factory):
     return observation, out, summary, lines
 
 
+@pytest.mark.slow
 def test_frames_share_their_telescope_and_differ_in_their_turbulence(observed):
     observation, *_ = observed
     loops = [fast.build(observation.frame_config(i), None, calibrated=False) for i in (0, 1)]
@@ -67,6 +68,7 @@ def test_frames_share_their_telescope_and_differ_in_their_turbulence(observed):
     assert not np.allclose(turbulence[0], turbulence[1])
 
 
+@pytest.mark.slow
 def test_a_failed_frame_loses_only_itself(observed):
     observation, out, summary, lines = observed
     assert list(summary["frames_failed"]) == ["3"]
@@ -79,34 +81,36 @@ def test_a_failed_frame_loses_only_itself(observed):
     assert np.allclose(angles["parallactic_angle_deg"], np.delete(expected, 3))
 
 
+@pytest.mark.slow
 def test_post_processing_beats_the_raw_frames_and_finds_what_its_curve_says(observed):
     # The done-when of issue 32: a companion at 5 lambda/D 3x above the PCA curve's 5-sigma
-    # contrast is found at S/N >= 5, one at a third of it is not. Measured at three position
-    # angles (this seed): S/N 14.3-16.0 at 3x, 2.4-4.6 at 1/3.
+    # contrast is found at S/N >= 5, one at a third of it is not, at six position angles.
+    # Measured on these 9 frames (114 deg of rotation): S/N 13.8-20.0 at 3x, 0.5-3.4 at 1/3;
+    # with 44 deg of rotation 1/3 reached 7.7 at one angle (a speckle the sky's rotation had
+    # not moved far enough from itself: not a curve to trust), 78 deg 5.3.
     observation, out, summary, _ = observed
     curves = Table.read(out / "contrast.ecsv")
     at_5 = summary["contrast_5_sigma"]
     assert at_5["pca-2"]["5"] < at_5["raw"]["5"] and at_5["median-adi"]["5"] < at_5["raw"]["5"]
     beyond = np.asarray(curves["separation_lambda_d"]) >= 3
     assert np.all(curves["contrast_median-adi"][beyond] <= curves["contrast_raw"][beyond])
-    status = {i: None for i in range(observation.frames) if i != 3}
+    cube = assemble_cube(observation, out, {i: None for i in range(observation.frames) if i != 3})
     limit = at_5["pca-2"]["5"]
-    snr = {}
-    for factor in (3, 1 / 3):
-        companion = Companion(5.0, factor * limit, 120.0)
-        cube = assemble_cube(dataclasses.replace(observation, companions=(companion,)), out, status)
-        image = adi.pca_adi(cube.with_companions, cube.angles_deg, ncomp=2)
-        snr[factor] = adi.companion_snr(image, cube, companion)
-    assert snr[3] >= 5 > snr[1 / 3], snr
+    for factor, found in ((3, True), (1 / 3, False)):
+        for angle in (0, 60, 120, 180, 240, 300):
+            companion = Companion(5.0, factor * limit, angle)
+            image = adi.pca_adi(cube.observed((companion,)), cube.angles_deg, ncomp=2)
+            snr = adi.companion_snr(image, cube, companion)
+            assert (snr >= 5) == found, (factor, angle, snr)
 
 
 def test_bad_sequence_files_are_refused_before_anything_runs(tmp_path, run_cli):
     for old, new, message in (
         ("frames = 10", "frames = 0", "frames = 0: expected a positive whole number"),
-        ('"-0.5 h", "0.5 h"', '"0.5 h", "-0.5 h"', "the last (-0.5 h) must follow the first"),
+        ('"-2 h", "2 h"', '"2 h", "-2 h"', "the last (-2 h) must follow the first"),
         ('ra = "09h14m21.86s"', 'ra = "nine"', "expected coordinates such as"),
         ("pca_components = [2]", "pca_components = [12]", "need more than the sequence's 10"),
-        ('"0.5 h"]', '"13 h"]', "expected -12 to +12 h"),
+        ('"2 h"]', '"13 h"]', "expected -12 to +12 h"),
         ("[target]", "[targt]\n[target]", "unknown key 'targt'"),
     ):
         path = tmp_path / "bad.toml"
