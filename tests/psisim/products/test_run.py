@@ -327,6 +327,7 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "modal_cutoff",
         "modal_sensitivity_threshold",
         "modal_gains",
+        "aberrations_seed",
     )
     assert _config().config_hash != four.config_hash  # the filter changes the hash
     before = {k: v for k, v in four.to_dict().items() if k not in added}
