@@ -36,7 +36,6 @@ they stay put on the detector while the sky turns).
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,24 +144,12 @@ def load_observation(path) -> Observation:
     from psidesign.definitions.scenario import scenario_for
     from psidesign.definitions.system import load_system
     from psisim.config import simulation_config
+    from psisim.studies.sweep import read_study_file
 
     source = str(path)
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as error:
-        raise DesignError(f"{source}: cannot read the sequence file ({error.strerror})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise DesignError(f"{source}: not valid TOML ({error})") from None
-    known = {"name", "description", "system", "scenario", "seed", "set", "target", "sequence"}
-    known |= {"companions", "processing"}
-    unknown = sorted(set(raw) - known)
-    if unknown:
-        raise unknown_name(source, "key", unknown[0], known)
-    if not isinstance(raw.get("system"), str):
-        raise DesignError(f"{source}: 'system' (a built-in name or a path) is required")
-    fixed = raw.get("set", [])
-    if not isinstance(fixed, list) or not all(isinstance(item, str) for item in fixed):
-        raise DesignError(f"{source}: set: expected a list of 'KEY=VALUE' strings")
+    raw, fixed = read_study_file(
+        path, "sequence", {"target", "sequence", "companions", "processing"}
+    )
     target = _table(raw, "target", source, {"name", "ra", "dec"}, {"ra", "dec"})
     sequence = _table(
         raw,
@@ -207,8 +194,9 @@ def load_observation(path) -> Observation:
     if system.site is None:
         raise DesignError(f"{source}: {system.name} has no [site]: the sky's rotation needs one")
     config = dataclasses.replace(config, exposure=None)  # one exposure: the whole frame
+    coordinates = _target(target, f"{source}: [target]")
     epochs = observation_epochs(
-        _target(target, f"{source}: [target]"),
+        coordinates,
         system.site.location(),
         night,
         np.linspace(first, last, frames) * u.hourangle,
@@ -218,7 +206,7 @@ def load_observation(path) -> Observation:
         source=source,
         config=config,
         target_name=str(target.get("name", "the target")),
-        target=_target(target, f"{source}: [target]"),
+        target=coordinates,
         epochs=epochs,
         companions=_companions(raw.get("companions", []), source),
         pca_components=components,

@@ -70,8 +70,7 @@ def process(observation: Observation, cube: Cube, observed) -> tuple[dict, Table
     images, columns, rows = {}, {}, []
     separations = None
     for name, (algorithm, options) in adi.methods(observation.pca_components).items():
-        angles = np.zeros_like(cube.angles_deg) if name == "raw" else cube.angles_deg
-        images[name] = algorithm(observed, angles, **options)
+        images[name] = algorithm(observed, cube.angles_deg, **options)
         distance, contrast, throughput = adi.contrast_5_sigma(cube, algorithm, options)
         if separations is None:
             separations = distance

@@ -96,6 +96,33 @@ def _point_assignments(raw: dict, source: str) -> tuple[tuple[str, ...], list[di
     return keys, [dict(point) for point in points]
 
 
+#: The keys every study file (a sweep, an observing sequence) may have.
+STUDY_KEYS = {"name", "description", "system", "scenario", "seed", "set"}
+
+
+def read_study_file(path, what: str, known: set[str]) -> tuple[dict, list[str]]:
+    """A study file's TOML document and its ``set`` overrides: unreadable or invalid TOML, a
+    key outside `STUDY_KEYS` and ``known``, a missing ``system`` or a bad ``set`` refused in one
+    line naming the file (``what`` says what kind of file it is)."""
+    source = str(path)
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except OSError as error:
+        raise DesignError(f"{source}: cannot read the {what} file ({error.strerror})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise DesignError(f"{source}: not valid TOML ({error})") from None
+    known = STUDY_KEYS | known
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise unknown_name(source, "key", unknown[0], known)
+    if not isinstance(raw.get("system"), str):
+        raise DesignError(f"{source}: 'system' (a built-in name or a path) is required")
+    fixed = raw.get("set", [])
+    if not isinstance(fixed, list) or not all(isinstance(item, str) for item in fixed):
+        raise DesignError(f"{source}: set: expected a list of 'KEY=VALUE' strings")
+    return raw, fixed
+
+
 def load_sweep(path) -> Sweep:
     """Read and resolve a sweep file; every point's configuration is checked here."""
     from psidesign.definitions.documents import split_overrides
@@ -104,24 +131,10 @@ def load_sweep(path) -> Sweep:
     from psisim.config import simulation_config
 
     source = str(path)
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as error:
-        raise DesignError(f"{source}: cannot read the sweep file ({error.strerror})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise DesignError(f"{source}: not valid TOML ({error})") from None
-    known = {"name", "description", "system", "scenario", "seed", "set", "grid", "points"}
-    unknown = sorted(set(raw) - known)
-    if unknown:
-        raise unknown_name(source, "key", unknown[0], known)
-    if not isinstance(raw.get("system"), str):
-        raise DesignError(f"{source}: 'system' (a built-in name or a path) is required")
+    raw, fixed = read_study_file(path, "sweep", {"grid", "points"})
     seed = raw.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise DesignError(f"{source}: seed = {seed!r}: expected a whole number, 0 or more")
-    fixed = raw.get("set", [])
-    if not isinstance(fixed, list) or not all(isinstance(item, str) for item in fixed):
-        raise DesignError(f"{source}: set: expected a list of 'KEY=VALUE' strings")
     keys, assignments = _point_assignments(raw, source)
     points, names = [], set()
     for index, point in enumerate(assignments):
