@@ -38,17 +38,19 @@ def _config(faces: int, seed: int | None):
     return config if seed is None else dataclasses.replace(config, seed=seed)
 
 
-def _jacobian(parts, residual: np.ndarray) -> np.ndarray:
-    """The interaction matrix (slopes, actuators) about the residual wavefront [m]."""
+def _jacobian(parts, residual: np.ndarray, actuators=None) -> np.ndarray:
+    """The interaction matrix (slopes, actuators) about the residual wavefront [m], of all the
+    DM's actuators or of the indices ``actuators``."""
     pyramid, estimator, mirror = parts.optics, parts.estimator, parts.mirror
     xp, backend = pyramid.backend.xp, pyramid.backend
     field = pyramid.field.fields(residual[None], pyramid.parameters.wavelength)[0]
     pyramid.set_linearisation_point(field)
     image = backend.to_numpy(pyramid.image_of_fields(field[None]))[0]
     wavenumber = np.float32(4 * np.pi / pyramid.parameters.wavelength)  # surface: reflected
+    actuators = np.arange(mirror.actuator_count) if actuators is None else np.asarray(actuators)
     columns = []
-    for start in range(0, mirror.actuator_count, 16):
-        indices = np.arange(start, min(start + 16, mirror.actuator_count))
+    for start in range(0, actuators.size, 16):
+        indices = actuators[start : start + 16]
         influence = xp.asarray(mirror.matrix[:, indices].toarray().T)
         changes = ((1j * wavenumber) * influence * field.ravel()).reshape(
             len(indices), *field.shape
