@@ -6,9 +6,13 @@ by the reconstructor at a flat wavefront. Here the loop of the system's defaults
 fragment's piston), a defocus and a mid-frequency ripple are probed by +/- ``--probe`` [m of
 wavefront] with noiseless pyramid frames, and the reconstructor's answer is projected back on the
 probed mode: the loop's gain on it there (its optical gain times the reconstructor's), against
-the same probe at a flat wavefront. Needs the system's calibration in the store.
+the same probe at a flat wavefront. With ``--residual-set`` the residual is another loop's (the
+system with those options, run the same steps on the same turbulence): one sensor probed about
+the other's residual. Needs the systems' calibrations in the store.
 
     .venv/bin/python bench/petal_operating_point.py --system psi-red --steps 400
+    .venv/bin/python bench/petal_operating_point.py --system psi-red --steps 5 \
+        --residual-set wfs.pyramid_faces=3
 """
 
 from __future__ import annotations
@@ -29,6 +33,22 @@ from psisim.optics.pupil_modes import petal_modes
 from psisim.studies.breakdown import DMFit
 
 
+def _loop(name: str, options: list[str], steps: int, seed: int | None):
+    """The fast loop of system ``name`` with ``options`` (KEY=VALUE) for ``steps`` steps, and its
+    configuration."""
+    from psidesign.definitions.documents import split_overrides
+
+    system_overrides, scenario_overrides = split_overrides(options)
+    system = load_system(name, system_overrides)
+    scenario = scenario_for(system, None, scenario_overrides)
+    config = simulation_config(system, scenario, steps / 1000 + 0.01)
+    if seed is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, seed=seed)
+    return fast.build(config, CalibrationStore(default_store_path())), config
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--system", default="psi-red")
@@ -36,20 +56,21 @@ def main() -> None:
     parser.add_argument("--probe", type=float, default=20e-9, help="m of wavefront RMS")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--residual-set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="probe about the residual of another loop, the system's with these options",
+    )
     args = parser.parse_args()
-    from psidesign.definitions.documents import split_overrides
-
-    system_overrides, scenario_overrides = split_overrides(args.set)
-    system = load_system(args.system, system_overrides)
-    scenario = scenario_for(system, None, scenario_overrides)
-    config = simulation_config(system, scenario, args.steps / 1000 + 0.01)
-    if args.seed is not None:
-        import dataclasses
-
-        config = dataclasses.replace(config, seed=args.seed)
     started = time.perf_counter()
-    loop = fast.build(config, CalibrationStore(default_store_path()))
+    loop, config = _loop(args.system, args.set, args.steps, args.seed)
     print(f"built in {time.perf_counter() - started:.0f} s; {loop.calibration}")
+    source = loop
+    if args.residual_set is not None:
+        source, _ = _loop(args.system, args.residual_set, args.steps, args.seed)
+        print(f"the residual from the loop of {args.residual_set}: {source.calibration}")
     weights = loop.modes.weights
     mirror = loop.deformable_mirror
     influence = mirror.influence.tocsc()
@@ -88,7 +109,7 @@ def main() -> None:
     petal_rms = []
     with loop.stepping():
         for _ in range(args.steps):
-            frame = loop.step()
+            frame = source.step()
             petal_rms.append(frame["petal_nm"])
         residual = frame["residual"]
         print(
