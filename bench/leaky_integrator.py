@@ -14,19 +14,8 @@ calibration in the store.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
-import numpy as np
-
-from psidesign.definitions.documents import split_overrides
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
-from psisim.control.calibration import CalibrationStore, default_store_path
-from psisim.engines import fast
-from psisim.engines.assembly import assemble
-
-COLUMNS = ("wfe_nm", "petal_nm", "spider_nm", "edge_nm", "low_order_nm")
+from study_loop import build, print_means, run
 
 
 def main() -> None:
@@ -36,23 +25,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    system_overrides, scenario_overrides = split_overrides(args.set)
-    system = load_system(args.system, system_overrides)
-    config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
-    config = dataclasses.replace(config, duration=(args.steps + 1) / config.frame_rate)
-    loop = assemble(config, fast.parts(config), CalibrationStore(default_store_path()))
+    _, _, loop = build(args.system, args.set, args.steps)
     controller = loop.controllers[0]
-    rows = []
-    with loop.stepping():
-        for _ in range(args.steps):
-            frame = loop.step()
-            controller.commands = (1 - args.leak) * controller.commands
-            rows.append([frame[column] for column in COLUMNS])
-    rows = np.array(rows)
-    print(f"{'frames':>9} " + " ".join(f"{column:>12}" for column in COLUMNS))
-    for start in range(0, args.steps, 50):
-        means = rows[start : start + 50].mean(axis=0)
-        print(f"{start:>4}-{start + 49:<4} " + " ".join(f"{value:12.0f}" for value in means))
+
+    def leak(index):
+        controller.commands = (1 - args.leak) * controller.commands
+
+    print_means(run(loop, args.steps, leak))
 
 
 if __name__ == "__main__":

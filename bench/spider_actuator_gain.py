@@ -18,20 +18,11 @@ of its eigenvalues. Needs the system's calibration in the store.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 
 import numpy as np
 from operating_point_calibration import _jacobian
-
-from psidesign.definitions.documents import split_overrides
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
-from psisim.control.calibration import CalibrationStore, default_store_path
-from psisim.engines import fast
-from psisim.engines.assembly import assemble
-from psisim.optics import pupils
+from study_loop import build, spider_actuators
 
 
 def _loop_block(reconstructor, jacobian: np.ndarray, actuators: np.ndarray) -> np.ndarray:
@@ -54,19 +45,10 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     steps = sorted(int(step) for step in args.steps.split(","))
-    system_overrides, scenario_overrides = split_overrides(args.set)
-    system = load_system(args.system, system_overrides)
-    scenario = scenario_for(system, None, scenario_overrides)
-    config = simulation_config(system, scenario, 1.0)
-    config = dataclasses.replace(config, duration=(steps[-1] + 1) / config.frame_rate)
-    parts = fast.parts(config)
-    loop = assemble(config, parts, CalibrationStore(default_store_path()))
+    config, parts, loop = build(args.system, args.set, steps[-1])
     print(loop.calibration)
     mirror = parts.mirror
-    pitch = config.diameter / config.actuators_across
-    near = pupils.spider_shadows(config, parts.grid, parts.aperture, pitch)
-    peaks = np.asarray(mirror.matrix.tocsc().argmax(axis=0)).ravel()
-    spider = np.flatnonzero(near[peaks])
+    spider = spider_actuators(config, parts)
     rest = np.setdiff1d(np.arange(mirror.actuator_count), spider)
     others = np.random.default_rng(1).choice(rest, min(args.others, rest.size), replace=False)
     print(f"{spider.size} actuators within one pitch of a spider arm, {others.size} elsewhere")
