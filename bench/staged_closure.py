@@ -1,6 +1,6 @@
 """The loop closed in stages: its petal modes and the actuators under the spiders held flat first.
 
-Issue 31: PSI-Red's 3-sided loop answers its petal modes with the wrong sign about the large
+Issue 31: PSI-Red's 3-sided loop answers half its petal modes with the wrong sign about the
 residual of its first frames. Here the system's loop (its stored calibration, the options of
 ``--set``) runs ``--steps`` steps; for the first ``--hold`` of them its DM commands are kept free of
 the petal modes (`psisim.optics.pupil_modes.petal_modes`, taken out of each command as the
