@@ -16,11 +16,8 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from study_loop import study_config
 
-from psidesign.definitions.documents import split_overrides
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
 from psisim.optics import pupils
 from psisim.optics.pupil_modes import PupilModes, petal_modes
 from psisim.optics.science_camera import ScienceCamera
@@ -33,9 +30,7 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=20)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    system_overrides, scenario_overrides = split_overrides(args.set)
-    system = load_system(args.system, system_overrides)
-    config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
+    config = study_config(args.system, args.set)
     grid = pupils.make_pupil_grid(config)
     aperture = pupils.telescope_aperture(config, grid)
     modes = PupilModes(grid, aperture)

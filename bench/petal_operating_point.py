@@ -22,31 +22,11 @@ import time
 
 import numpy as np
 import scipy.sparse.linalg
+from study_loop import build
 
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
-from psisim.control.calibration import CalibrationStore, default_store_path
-from psisim.engines import fast
 from psisim.optics import pupils
 from psisim.optics.pupil_modes import petal_modes
 from psisim.studies.breakdown import DMFit
-
-
-def _loop(name: str, options: list[str], steps: int, seed: int | None):
-    """The fast loop of system ``name`` with ``options`` (KEY=VALUE) for ``steps`` steps, and its
-    configuration."""
-    from psidesign.definitions.documents import split_overrides
-
-    system_overrides, scenario_overrides = split_overrides(options)
-    system = load_system(name, system_overrides)
-    scenario = scenario_for(system, None, scenario_overrides)
-    config = simulation_config(system, scenario, steps / 1000 + 0.01)
-    if seed is not None:
-        import dataclasses
-
-        config = dataclasses.replace(config, seed=seed)
-    return fast.build(config, CalibrationStore(default_store_path())), config
 
 
 def main() -> None:
@@ -65,11 +45,11 @@ def main() -> None:
     )
     args = parser.parse_args()
     started = time.perf_counter()
-    loop, config = _loop(args.system, args.set, args.steps, args.seed)
+    config, _, loop = build(args.system, args.set, args.steps, args.seed)
     print(f"built in {time.perf_counter() - started:.0f} s; {loop.calibration}")
     source = loop
     if args.residual_set is not None:
-        source, _ = _loop(args.system, args.residual_set, args.steps, args.seed)
+        *_, source = build(args.system, args.residual_set, args.steps, args.seed)
         print(f"the residual from the loop of {args.residual_set}: {source.calibration}")
     weights = loop.modes.weights
     mirror = loop.deformable_mirror

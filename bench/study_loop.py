@@ -1,8 +1,9 @@
-"""A system's fast loop for the benches that study it frame by frame, and their telemetry tables.
+"""A system's configuration and fast loop for the benches that study it, and their telemetry tables.
 
-`build` makes the loop of a built-in system with ``--set`` options (its stored calibration) for a
-number of steps; `run` steps it, calling a hook after each frame (a leak, a held mode), and keeps
-the telemetry columns `COLUMNS`; `print_means` prints them meaned per block of frames.
+`study_config` is the configuration of a built-in system with ``--set`` options; `build` makes its
+loop (its stored calibration) for a number of steps; `run` steps it, calling a hook after each
+frame (a leak, a held mode), and keeps the telemetry columns `COLUMNS`; `print_means` prints them
+meaned per block of frames.
 """
 
 from __future__ import annotations
@@ -24,12 +25,21 @@ from psisim.engines.assembly import assemble
 COLUMNS = ("wfe_nm", "petal_nm", "spider_nm", "edge_nm", "low_order_nm")
 
 
-def build(system_name: str, options: list[str], steps: int):
-    """(config, parts, loop) of ``system_name`` with ``options`` (KEY=VALUE), ``steps`` long."""
+def study_config(system_name: str, options: list[str], seed: int | None = None):
+    """The 1 s configuration of ``system_name`` with ``options`` (KEY=VALUE: system and
+    scenario overrides), at ``seed`` (None: the scenario's)."""
     system_overrides, scenario_overrides = split_overrides(options)
     system = load_system(system_name, system_overrides)
     config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
+    return config if seed is None else dataclasses.replace(config, seed=seed)
+
+
+def build(system_name: str, options: list[str], steps: int, seed: int | None = None):
+    """(config, parts, loop) of ``system_name`` with ``options`` (KEY=VALUE), ``steps`` long,
+    at ``seed`` (None: the scenario's); its memory checked first, as `fast.build` does."""
+    config = study_config(system_name, options, seed)
     config = dataclasses.replace(config, duration=(steps + 1) / config.frame_rate)
+    fast.KIND.check_memory(config)
     parts = fast.parts(config)
     return config, parts, assemble(config, parts, CalibrationStore(default_store_path()))
 

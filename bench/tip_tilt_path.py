@@ -21,11 +21,8 @@ import tempfile
 import timeit
 
 import numpy as np
+from study_loop import study_config
 
-from psidesign.definitions.documents import split_overrides
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore
 from psisim.engines import fast
 from psisim.engines.loop import Loop
@@ -40,9 +37,7 @@ WITH_PATH = [
 
 
 def _loop(system_name: str, overrides, store) -> tuple[Loop, int]:
-    system_overrides, scenario_overrides = split_overrides(overrides)
-    system = load_system(system_name, system_overrides)
-    config = simulation_config(system, scenario_for(system, None, scenario_overrides), 1.0)
+    config = study_config(system_name, overrides)
     return fast.build(config, store, calibrated=False), config.steps_per_second
 
 
