@@ -17,25 +17,16 @@ calibrations in the store.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from study_loop import study_config
 
-from psidesign.definitions.scenario import scenario_for
-from psidesign.definitions.system import load_system
-from psisim.config import simulation_config
 from psisim.control.calibration import CalibrationStore, default_store_path, invert_interaction
 from psisim.engines import fast
 from psisim.engines.assembly import _modal_factors, assemble, inverse_of, slaving_of
-
-
-def _config(faces: int, seed: int | None):
-    system = load_system("keck2", [f"wfs.pyramid_faces={faces}"])
-    config = simulation_config(system, scenario_for(system, None), 1.0)
-    return config if seed is None else dataclasses.replace(config, seed=seed)
 
 
 def _jacobian(parts, residual: np.ndarray, actuators=None) -> np.ndarray:
@@ -91,7 +82,7 @@ def main() -> None:
     result = {}
     for faces in (4, 3):
         started = time.perf_counter()
-        config = _config(faces, args.seed)
+        config = study_config("keck2", [f"wfs.pyramid_faces={faces}"], args.seed)
         parts = fast.parts(config)
         flat, residuals = _run(assemble(config, parts, store), args.steps, keep_at)
         interaction = np.mean([_jacobian(parts, r) for r in residuals], axis=0)
