@@ -78,6 +78,7 @@ class SimulationConfig:
     wfs_signal: str = "slopes"  # or "intensities" (`psisim.wavefront_sensing.pyramid.SIGNALS`)
     dm_coupling: float = 0.15  # the DM's influence function at the nearest actuator
     petal_gain: float | None = None  # the DM loop's gain on the petal modes; None: ``gain``
+    leak: float = 0.0  # the DM integrator's: commands times 1 - leak each frame
     valid_actuator_fraction: float = 0.0  # below it an actuator is slaved (0: all driven)
     dm_tip_tilt_filtered: bool = True  # the DM's commands kept free of tip/tilt
     basis: str = "zonal"  # the reconstructor's: "zonal" or "modal" (the DM's eigenmodes)
@@ -238,6 +239,7 @@ _ADDED_FIELDS = {
     "wfs_signal": "slopes",
     "dm_coupling": 0.15,
     "petal_gain": None,
+    "leak": 0.0,
     "valid_actuator_fraction": 0.0,
     "dm_tip_tilt_filtered": False,
     "basis": "zonal",
@@ -338,6 +340,7 @@ def simulation_config(
         modulation_steps=wfs.modulation_steps,
         frame_rate=frame_rate,
         gain=loop.gain,
+        leak=loop.leak,
         petal_gain=system.control.petal_gain,
         valid_actuator_fraction=system.control.valid_actuator_fraction,
         dm_tip_tilt_filtered=system.control.dm_tip_tilt_filtered,

@@ -171,6 +171,10 @@ class Loop:
     gain: float = spec("ratio")
     #: Frames between the end of a WFS exposure and the DM command it produces taking effect.
     delay_frames: int = spec("frames", 1)
+    #: The integrator's leak: each frame its commands are multiplied by 1 - leak before the new
+    #: one is added (0: a pure integrator, the paper's). What keeps the modes a sensor reads
+    #: badly about its operating point from drifting away (docs/validation.md, the 3-sided rim).
+    leak: float = spec("fraction", 0.0)
 
 
 @dataclass(frozen=True)
@@ -578,6 +582,11 @@ def _check_consistency(system: System) -> None:
         raise DesignError(
             f"{system.source}: [wfs.detector] excess_noise_factor = "
             f"{detector.excess_noise_factor:g}: an avalanche adds noise, expected 1 or more"
+        )
+    if system.loop is not None and system.loop.leak == 1:
+        raise DesignError(
+            f"{system.source}: [loop] leak = 1 forgets every command each frame: expected a "
+            "leak below 1 (0: a pure integrator)"
         )
     control = system.control
     if control.basis == "zonal" and (control.modal_cutoff, control.modal_sensitivity_threshold) != (

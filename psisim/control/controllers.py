@@ -6,7 +6,7 @@ surface of its commands) and its state for checkpoints; `psisim.engines.loop.Loo
 controllers in turn, so a second loop (a tip/tilt mirror on its own sensor or rate) is one more
 entry in ``Loop.controllers``, not a change to the step. `Integrator` is the paper's main loop
 (section 3.1): A(t+1) = A(t) - g R s(t), the command acting ``delay_frames`` frames after the
-frame it was measured on.
+frame it was measured on; with a leak l, A(t+1) = (1 - l) A(t) - g R s(t).
 """
 
 from __future__ import annotations
@@ -40,6 +40,11 @@ class Integrator:
         them too, but stored in float16 it is not: 2e-4 of every command stays in them, and a
         static measurement (segment pistons' slopes) adds the same part every step, which an
         integrator accumulates (Keck II's tip/tilt grew by ~160 nm over 594 s).
+    leak : float
+        Share of the commands forgotten each frame (0: a pure integrator). A mode of loop gain
+        g x (its response about the operating point) decays by that plus the leak each frame, so
+        a mode the sensor reads with the wrong sign by less than l / g is held instead of lost;
+        the price is the share l / g of the slowest disturbances (below l f / (2 pi) Hz).
     """
 
     def __init__(
@@ -51,8 +56,12 @@ class Integrator:
         dtype=np.float64,
         sensor: str = "pyramid",
         removed: tuple[np.ndarray, np.ndarray] | None = None,
+        leak: float = 0.0,
     ):
+        if not 0 <= leak < 1:
+            raise ValueError(f"an integrator's leak is in [0, 1), not {leak}")
         self.reconstructor, self.gain, self.surface = reconstructor, gain, surface
+        self.leak = leak
         self.dtype, self.sensor, self.removed = dtype, sensor, removed
         commands = reconstructor.shape[0]
         self.commands = np.zeros(commands)
@@ -72,8 +81,9 @@ class Integrator:
         self.pending.append(-self.gain * command)
 
     def advance(self) -> None:
-        """End of the frame: the oldest command in the delay line acts."""
-        self.commands = self.commands + self.pending.pop(0)
+        """End of the frame: the oldest command in the delay line acts (the rest leaking)."""
+        kept = self.commands if self.leak == 0 else (1 - self.leak) * self.commands
+        self.commands = kept + self.pending.pop(0)
 
     def state(self) -> dict:
         """The commands and the delay line, for checkpoints."""

@@ -472,6 +472,7 @@ def assemble(
             parts.reconstructor_dtype,
             sensor="pyramid",
             removed=_removed_modes(config, parts),
+            leak=config.leak,
         )
     ]
     layer_seeds, streams = random_streams(config.seed, len(config.layers))

@@ -162,16 +162,23 @@ def pupil_fragments(config, grid, aperture) -> scipy.sparse.csc_matrix:
     )
 
 
-def outer_ring(grid, aperture, width: float, bins: int = 720) -> np.ndarray:
-    """The aperture's pixels within ``width`` [m] of its outer edge along their direction from
-    the centre (whatever the outline: Keck's hexagon, TMT's near-circle), as a bool array."""
+def depth_inside_edge(grid, aperture, bins: int = 720) -> np.ndarray:
+    """Each pixel's distance [m] inside the aperture's outer edge along its direction from the
+    centre (whatever the outline: Keck's hexagon, TMT's near-circle), the edge being the
+    outermost aperture pixel of its direction (one of ``bins``); negative beyond it."""
     radius = np.hypot(grid.x, grid.y)
     direction = np.floor(np.mod(np.arctan2(grid.y, grid.x), 2 * np.pi) / (2 * np.pi) * bins)
     direction = direction.astype(int) % bins
     inside = np.asarray(aperture) > 0
     outermost = np.zeros(bins)
     np.maximum.at(outermost, direction[inside], radius[inside])
-    return inside & (radius > outermost[direction] - width)
+    return outermost[direction] - radius
+
+
+def outer_ring(grid, aperture, width: float, bins: int = 720) -> np.ndarray:
+    """The aperture's pixels within ``width`` [m] of its outer edge along their direction from
+    the centre (`depth_inside_edge`), as a bool array."""
+    return (np.asarray(aperture) > 0) & (depth_inside_edge(grid, aperture, bins) < width)
 
 
 def spider_shadows(config, grid, aperture, width: float) -> np.ndarray:

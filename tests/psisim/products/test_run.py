@@ -307,6 +307,14 @@ def test_the_modal_reconstructor_is_its_own_calibration_of_the_same_interaction_
     )
 
 
+def test_the_integrators_leak_is_its_own_run_of_the_same_calibration():
+    plain, leaky = _config(), _config(["loop.leak=0.002"])
+    assert (plain.leak, leaky.leak) == (0.0, 0.002)
+    assert leaky.config_hash != plain.config_hash
+    assert leaky.calibration_key == plain.calibration_key
+    assert "leak" not in plain._hashed(plain.to_dict())  # at 0 runs hash as before it
+
+
 def test_the_pyramid_faces_are_simulated_and_keyed():
     # A 3-sided run is its own configuration and calibration, never the 4-sided one's; the
     # field's default (and the tip/tilt loop's, added later) leaves the hashes of runs made
@@ -369,6 +377,7 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
             ["--set", "control.modal_gains=optimised", "--set", "control.petal_gain=0.8"],
             "leave petal_gain out",
         ),
+        (["--set", "loop.leak=1"], "forgets every command"),
     ],
 )
 def test_bad_configurations_are_refused(tmp_path, args, message):
