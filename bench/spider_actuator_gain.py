@@ -22,7 +22,9 @@ import time
 
 import numpy as np
 from operating_point_calibration import _jacobian
-from study_loop import build, spider_actuators
+from study_loop import build, edge_actuators, spider_actuators
+
+from psisim.engines.assembly import illuminated_fraction
 
 
 def _loop_block(reconstructor, jacobian: np.ndarray, actuators: np.ndarray) -> np.ndarray:
@@ -42,16 +44,23 @@ def main() -> None:
     parser.add_argument("--system", default="psi-red")
     parser.add_argument("--steps", default="10,30", help="comma-separated loop steps")
     parser.add_argument("--others", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument(
+        "--region",
+        choices=("spider", "edge"),
+        default="spider",
+        help="the actuators probed: under the spiders, or at the outer edge",
+    )
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
     steps = sorted(int(step) for step in args.steps.split(","))
-    config, parts, loop = build(args.system, args.set, steps[-1])
+    config, parts, loop = build(args.system, args.set, steps[-1], args.seed)
     print(loop.calibration)
     mirror = parts.mirror
-    spider = spider_actuators(config, parts)
-    rest = np.setdiff1d(np.arange(mirror.actuator_count), spider)
+    probed = (spider_actuators if args.region == "spider" else edge_actuators)(config, parts)
+    rest = np.setdiff1d(np.arange(mirror.actuator_count), probed)
     others = np.random.default_rng(1).choice(rest, min(args.others, rest.size), replace=False)
-    print(f"{spider.size} actuators within one pitch of a spider arm, {others.size} elsewhere")
+    print(f"{probed.size} actuators within one pitch of the {args.region}, {others.size} elsewhere")
     residuals = {0: np.zeros(parts.grid.size)}
     with loop.stepping():
         for index in range(1, steps[-1] + 1):
@@ -63,12 +72,13 @@ def main() -> None:
                     f"{frame['petal_nm']:.0f} nm, spider region {frame['spider_nm']:.0f} nm"
                 )
     reconstructor = loop.controllers[0].reconstructor
+    lit = illuminated_fraction(mirror.influence, parts.aperture)
     print(
         f"{'step':>4} {'actuators':<8} {'diag median':>11} {'diag min':>8} {'diag max':>8} "
         f"{'eig re min':>10} {'eig re max':>10} {'eig re<0':>8}"
     )
     for index, residual in residuals.items():
-        for name, actuators in (("spider", spider), ("others", others)):
+        for name, actuators in ((args.region, probed), ("others", others)):
             started = time.perf_counter()
             block = _loop_block(reconstructor, _jacobian(parts, residual, actuators), actuators)
             diagonal, real = np.diag(block), np.linalg.eigvals(block).real
@@ -76,6 +86,13 @@ def main() -> None:
                 f"{index:>4} {name:<8} {np.median(diagonal):11.3f} {diagonal.min():8.3f} "
                 f"{diagonal.max():8.3f} {real.min():10.3f} {real.max():10.3f} "
                 f"{np.mean(real < 0):8.3f}  ({time.perf_counter() - started:.0f} s)"
+            )
+            worst = np.argsort(diagonal)[:5]
+            print(
+                "     lowest diagonals (actuator, lit, gain): "
+                + ", ".join(
+                    f"{actuators[i]} {lit[actuators[i]]:.2f} {diagonal[i]:+.2f}" for i in worst
+                )
             )
 
 

@@ -74,3 +74,17 @@ def spider_actuators(config, parts) -> np.ndarray:
     pitch = config.diameter / config.actuators_across
     near = pupils.spider_shadows(config, parts.grid, parts.aperture, pitch)
     return np.flatnonzero(near[np.asarray(parts.mirror.matrix.tocsc().argmax(axis=0)).ravel()])
+
+
+def edge_actuators(config, parts, least_lit: float = 0.05) -> np.ndarray:
+    """The indices of the DM's actuators whose influence peaks within one actuator pitch of the
+    aperture's outer edge, or beyond it (`psisim.optics.pupils.depth_inside_edge`), with at
+    least ``least_lit`` of their influence's power inside the aperture."""
+    from psisim.engines.assembly import illuminated_fraction
+    from psisim.optics import pupils
+
+    pitch = config.diameter / config.actuators_across
+    depth = pupils.depth_inside_edge(parts.grid, parts.aperture)
+    peaks = np.asarray(parts.mirror.matrix.tocsc().argmax(axis=0)).ravel()
+    lit = illuminated_fraction(parts.mirror.influence, parts.aperture) >= least_lit
+    return np.flatnonzero((depth[peaks] < pitch) & lit)
