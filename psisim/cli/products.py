@@ -159,14 +159,17 @@ def add_commands(commands) -> None:
     sections = commands.add_parser(
         "section",
         help="(re)make what `psidesign report --run` shows of complete runs (RUN_DIR/report/; "
-        "a run makes it when it completes)",
+        "a run makes it when it completes), or of runs kept in results/ whose run folder is gone "
+        "(from what the kept copy holds)",
     )
-    sections.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="complete run folders")
+    sections.add_argument(
+        "run_dirs", nargs="+", metavar="RUN_DIR", help="complete run folders or kept copies"
+    )
     sections.add_argument(
         "--against",
         metavar="RUN_DIR",
-        help="another complete run whose contrast each run's section is compared with (at 1-3 "
-        "lambda/D: e.g. tip/tilt kept against the paper's runs without it)",
+        help="another complete run (or kept copy) whose contrast each run's section is compared "
+        "with (at 1-3 lambda/D: e.g. tip/tilt kept against the paper's runs without it)",
     )
     sections.set_defaults(run=section)
 

@@ -161,14 +161,25 @@ def _tip_tilt_part(images, budget, path: Path, label: str):
     return figure, table
 
 
+def _contrast_of(folder):
+    """A complete run's or a kept copy's (`psisim.products.results.is_kept_copy`) record and
+    median contrast curve: (RunImages or KeptRun, MedianContrast)."""
+    from psisim.products.exposures import exposure_contrast, read_run_images, sum_exposures
+    from psisim.products.results import CONTRAST, is_kept_copy, read_contrast, read_kept_run
+
+    if is_kept_copy(folder):
+        kept = read_kept_run(folder)
+        return kept, read_contrast(kept.folder / CONTRAST)
+    images = read_run_images(folder)
+    return images, exposure_contrast(images, sum_exposures(images))
+
+
 def _against_part(curve, name: str, against, path: Path, label: str):
     """The run's median contrast beside another run's (``psisim section --against``), as a
     (caption, path), and their ratio at `AGAINST_SEPARATIONS`."""
-    from psisim.products.exposures import exposure_contrast, read_run_images, sum_exposures
     from psisim.products.figures import exposures_label, plot_contrast
 
-    reference = read_run_images(against)
-    other = exposure_contrast(reference, sum_exposures(reference))
+    reference, other = _contrast_of(against)
     other_name = reference.folder.name
     other_label = f"{reference.config.system} in {reference.config.scenario}"
     figure = (
@@ -195,19 +206,15 @@ def _against_part(curve, name: str, against, path: Path, label: str):
     )
 
 
-def _subspace_table(run_folder, budget) -> dict | None:
-    """The residual's RMS in each subspace over the run, and the largest and smallest of its
-    one-second values, with the budget's share of the petal modes beside theirs (None for a run
-    made before they were kept)."""
+def _subspace_table(seconds, over_run: dict, budget) -> dict | None:
+    """The residual's RMS in each subspace over the run (``over_run``: column -> nm), and the
+    largest and smallest of its one-second values (``seconds``: `per_second_telemetry`), with
+    the budget's share of the petal modes beside theirs (None for a run made before they were
+    kept)."""
     from psisim.optics.residual_subspaces import COLUMNS
-    from psisim.products.results import per_second_telemetry
 
-    seconds = per_second_telemetry(run_folder)
     if "petal_nm" not in seconds.colnames or not np.isfinite(seconds["petal_nm"]).all():
         return None
-    from psisim.products.run import read_telemetry
-
-    table = read_telemetry(run_folder)
     rows = {
         "subspace": [],
         "RMS over the run": [],
@@ -216,9 +223,8 @@ def _subspace_table(run_folder, budget) -> dict | None:
         "budget": [],
     }
     for column in COLUMNS:
-        values = np.asarray(table[column], float)
         rows["subspace"].append(column.removesuffix("_nm").replace("_", " "))
-        rows["RMS over the run"].append(f"{np.sqrt(np.mean(values**2)):.1f} nm")
+        rows["RMS over the run"].append(f"{over_run[column]:.1f} nm")
         rows["smallest second"].append(f"{np.min(seconds[column]):.1f} nm")
         rows["largest second"].append(f"{np.max(seconds[column]):.1f} nm")
         petal = column == "petal_nm" and budget.petal is not None
@@ -229,6 +235,20 @@ def _subspace_table(run_folder, budget) -> dict | None:
         rows,
         ("RMS over the run", "smallest second", "largest second", "budget"),
     )
+
+
+def _run_subspace_table(run_folder, budget) -> dict | None:
+    """`_subspace_table` of a run folder, its RMS over the run from every frame."""
+    from psisim.optics.residual_subspaces import COLUMNS
+    from psisim.products.results import per_second_telemetry
+    from psisim.products.run import read_telemetry
+
+    seconds = per_second_telemetry(run_folder)
+    if "petal_nm" not in seconds.colnames:
+        return None
+    table = read_telemetry(run_folder)
+    over_run = {c: float(np.sqrt(np.mean(np.asarray(table[c], float) ** 2))) for c in COLUMNS}
+    return _subspace_table(seconds, over_run, budget)
 
 
 def _headline(means, budget, curve, science_um) -> dict:
@@ -287,7 +307,6 @@ def report_section(images, folder: Path, against=None) -> dict:
     ``folder``: telemetry, snapshot and contrast against the run's own error budget, its
     tip/tilt when it has image motion, and with ``against`` (another complete run's folder) its
     contrast beside that run's."""
-    from psidesign.budget.error_budget import marechal_strehl
     from psisim.products.exposures import exposure_contrast, sum_exposures
     from psisim.products.figures import (
         plot_residual_maps,
@@ -295,16 +314,10 @@ def report_section(images, folder: Path, against=None) -> dict:
         plot_subspaces,
         plot_telemetry,
     )
-    from psisim.products.run import loop_warning, telemetry_means
+    from psisim.products.run import telemetry_means
 
     config, record = images.config, images.record
-    budget, warnings = run_budget(images)
-    if budget.too_faint is not None:  # the run is what it is; its budget says nothing of it
-        warnings.append(budget.too_faint)
-    loop = loop_warning(record.get("loop"))  # recorded since the loop-health check
-    if loop is not None:
-        warnings.append(loop)
-    warnings += config.warnings
+    budget, warnings = _budget_and_warnings(images)
     try:
         curve = exposure_contrast(images, sum_exposures(images))
     except DesignError as error:  # a run whose planes make no default exposure
@@ -323,8 +336,8 @@ def report_section(images, folder: Path, against=None) -> dict:
             plot_snapshot(images.folder, folder / "snapshot.png", label),
         ),
     ]
-    contrast, tables, compared = None, [], None
-    where = _subspace_table(images.folder, budget)
+    tables, compared = [], None
+    where = _run_subspace_table(images.folder, budget)
     if where is not None:
         tables.append(where)
     for caption, drawn in (
@@ -343,7 +356,6 @@ def report_section(images, folder: Path, against=None) -> dict:
             figures.append((caption, drawn))
     if curve is not None:
         figures.append(_contrast_figure(images, curve, budget, folder / "contrast.png", label))
-        contrast = _contrast_table(curve, budget)
     tip_tilt_figure, tip_tilt_table = _tip_tilt_part(images, budget, folder / "tip_tilt.png", label)
     if tip_tilt_figure is not None:
         figures.append(tip_tilt_figure)
@@ -357,6 +369,34 @@ def report_section(images, folder: Path, against=None) -> dict:
         figures.append(figure)
         tables.append(table)
     means = telemetry_means(images.folder)
+    figures = [
+        {"caption": caption, "file": f"{SECTION_FOLDER}/{Path(path).name}"}
+        for caption, path in figures
+    ]
+    return _document(config, record, budget, means, curve, figures, tables, compared, warnings)
+
+
+def _budget_and_warnings(run) -> tuple:
+    """The run's error budget (`run_budget`) and the warnings a reader of its section needs:
+    reading its definition back, its budget's, its loop's health and its configuration's."""
+    from psisim.products.run import loop_warning
+
+    budget, warnings = run_budget(run)
+    if budget.too_faint is not None:  # the run is what it is; its budget says nothing of it
+        warnings.append(budget.too_faint)
+    loop = loop_warning(run.record.get("loop"))  # recorded since the loop-health check
+    if loop is not None:
+        warnings.append(loop)
+    return budget, warnings + run.config.warnings
+
+
+def _document(config, record, budget, means, curve, figures, tables, compared, warnings) -> dict:
+    """A section's document: the run's summary, headline and contrast table from its telemetry
+    means and contrast curve (None: none), with its ``figures`` ({"caption", "file"}, the file
+    relative to the run folder), ``tables``, comparison and ``warnings``."""
+    from psidesign.budget.error_budget import marechal_strehl
+
+    science_um = config.science_wavelength * 1e6
     summary = _table(
         "Run",
         {
@@ -395,15 +435,71 @@ def report_section(images, folder: Path, against=None) -> dict:
         "finished": record.get("finished"),
         "software": record.get("software", {}),
         "summary": summary,
-        "contrast": contrast,
+        "contrast": None if curve is None else _contrast_table(curve, budget),
         "tables": tables,
         "against": compared,
-        "figures": [
-            {"caption": caption, "file": f"{SECTION_FOLDER}/{Path(path).name}"}
-            for caption, path in figures
-        ],
+        "figures": figures,
         "warnings": warnings,
     }
+
+
+#: The figures a kept copy (``psisim results``) holds, with the captions of its section.
+KEPT_FIGURES = (
+    ("telemetry.png", "Strehl ratio and residual wavefront error against time"),
+    ("snapshot.png", "The last frame: coronagraphic image, the pyramid's signal and PSF"),
+    (
+        "contrast.png",
+        "Median 5-sigma (student-t) raw contrast of the exposures against the error budget's "
+        "analytic halo",
+    ),
+)
+
+
+def kept_report_section(kept, folder: Path, against=None) -> dict:
+    """The section of a run kept by ``psisim results`` (`psisim.products.results.KeptRun`) from
+    its kept copy alone, for a copy kept before copies kept their section and whose run folder
+    is gone: the same summary, headline, contrast table and subspace table as its run's (the
+    copy keeps the run's means, every exposure's contrast curve and each second's RMS of each
+    subspace), its own figures, with ``against`` (a complete run or another kept copy) its
+    contrast beside that run's drawn into ``folder``, and not what needs the run's frames (the
+    tip/tilt spectra, the residual and stroke maps), which its warnings say."""
+    from astropy.table import Table
+
+    from psisim.optics.residual_subspaces import COLUMNS
+    from psisim.products.results import CONTRAST, TELEMETRY, read_contrast
+
+    config, record = kept.config, kept.record
+    budget, warnings = _budget_and_warnings(kept)
+    seconds = Table.read(kept.folder / TELEMETRY, format="ascii.ecsv")
+    means = {key: float(seconds.meta[key]) for key in ("mean_strehl", "mean_wfe_nm")}
+    curve = read_contrast(kept.folder / CONTRAST)
+    tables = []
+    if "petal_nm" in seconds.colnames:
+        # Each second's RMS, squared and meaned: the run's RMS when its seconds are whole.
+        over_run = {c: float(np.sqrt(np.mean(np.asarray(seconds[c], float) ** 2))) for c in COLUMNS}
+        where = _subspace_table(seconds, over_run, budget)
+        tables += [] if where is None else [where]
+    figures = [
+        {"caption": caption, "file": name}
+        for name, caption in KEPT_FIGURES
+        if (kept.folder / name).is_file()
+    ]
+    compared = None
+    if against is not None:
+        label = f"{config.system} in {config.scenario}"
+        (caption, drawn), table, compared = _against_part(
+            curve, kept.folder.name, against, folder / "against.png", label
+        )
+        figures.append({"caption": caption, "file": f"{SECTION_FOLDER}/{Path(drawn).name}"})
+        tables.append(table)
+    left_out = "the residual and stroke maps"
+    if _keeps_tip_tilt(config):
+        left_out = "the tip/tilt spectra and table, " + left_out
+    warnings.append(
+        f"made from the run's kept copy ({kept.folder.name}); {left_out} need the run's frames, "
+        "which are not kept: rerun it to see them"
+    )
+    return _document(config, record, budget, means, curve, figures, tables, compared, warnings)
 
 
 def section_is_current(run_folder) -> bool:
@@ -420,13 +516,16 @@ def section_is_current(run_folder) -> bool:
 
 
 def write_report_section(run_folder, against=None) -> Path:
-    """Make (or remake) a complete run's report section, with ``against`` another complete run
-    to compare its contrast with; returns the section file."""
+    """Make (or remake) the report section of a complete run, or of a kept copy of one
+    (`kept_report_section`), with ``against`` another complete run or kept copy to compare its
+    contrast with; returns the section file."""
     from psisim.products.exposures import read_run_images
+    from psisim.products.results import is_kept_copy, read_kept_run
 
-    images = read_run_images(run_folder)
-    path = section_path(images.folder)
+    kept = is_kept_copy(run_folder)
+    run = read_kept_run(run_folder) if kept else read_run_images(run_folder)
+    path = section_path(run.folder)
     with written_together(path.parent) as drawn:  # a file failing to read part-way loses nothing
-        section = report_section(images, drawn, against)
+        section = (kept_report_section if kept else report_section)(run, drawn, against)
     write_atomically(path, lambda tmp: tmp.write_text(json.dumps(section, indent=1) + "\n"))
     return path

@@ -34,6 +34,7 @@ import contextlib
 import io
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,37 @@ def contrast_table(curve) -> Table:
     table["separation_arcsec"].unit = "arcsec"
     table.meta.update(n_exposures=curve.n_exposures, exposure_s=float(curve.exposure_s))
     return table
+
+
+@dataclass(frozen=True)
+class KeptRun:
+    """A run as ``psisim results`` kept it (``results/NAME``): its record and configuration; its
+    per-second telemetry, contrast curves and figures are files of ``folder``."""
+
+    folder: Path
+    config: object  # SimulationConfig
+    record: dict
+
+
+def is_kept_copy(folder) -> bool:
+    """Whether ``folder`` is a kept copy of a run (its record and kept contrast, none of the
+    run's image cubes) rather than a run folder."""
+    folder = Path(folder)
+    kept = all((folder / name).is_file() for name in (RECORD, TELEMETRY, CONTRAST))
+    return kept and not (folder / "coronagraph.fits").exists()
+
+
+def read_kept_run(folder) -> KeptRun:
+    """The kept copy in ``folder``, its record refused in one line when unreadable."""
+    from psisim.config import config_from_dict
+
+    folder = Path(folder)
+    try:
+        record = json.loads((folder / RECORD).read_text())
+        config = config_from_dict(record["config"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise DesignError(f"{folder / RECORD}: not a kept psisim run record ({error})") from None
+    return KeptRun(folder, config, record)
 
 
 def read_contrast(path):

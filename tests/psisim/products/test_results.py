@@ -85,6 +85,38 @@ def test_a_kept_run_remakes_its_report_section_without_its_run_folder(keck_run, 
 
 
 @pytest.mark.slow
+def test_a_kept_copy_without_its_section_makes_the_numbers_of_its_runs_own(
+    keck_run, kept, tmp_path
+):
+    # Copies kept before copies kept their section (results/'s first five), their run folders
+    # lost, make it from what they hold: the per-second summaries and the kept curves give the
+    # same summary, headline, contrast and subspace tables as the run's frames did.
+    from psidesign.definitions.system import load_system
+    from psidesign.report.document import read_run_section
+    from psisim.cli import main
+
+    copy = tmp_path / "first"
+    shutil.copytree(kept / "first", copy)
+    shutil.rmtree(copy / "report")
+    assert main(["section", str(copy), "--against", str(kept / "second")]) == 0
+    made = json.loads((copy / "report" / "section.json").read_text())
+    own = json.loads((keck_run / "report" / "section.json").read_text())
+    for key in ("summary", "headline", "contrast", "config_hash", "calibration_key"):
+        assert made[key] == own[key], key
+
+    def titled(section, start):
+        return [table for table in section["tables"] if table["title"].startswith(start)]
+
+    assert titled(made, "Where the residual lives") == titled(own, "Where the residual lives")
+    assert len(titled(own, "Where the residual lives")) == 1
+    (against,) = titled(made, "Contrast against second")
+    assert set(against["columns"]["ratio"]) == {"1.00"}  # the same run kept twice
+    assert any("kept copy" in warning for warning in made["warnings"])
+    section = read_run_section(copy, load_system("psi-red"))
+    assert len(section.images) == 4  # the copy's three figures and the comparison
+
+
+@pytest.mark.slow
 def test_kept_contrast_reads_back_exactly(keck_run, kept):
     curve, _, _ = contrast_of_run(keck_run)
     kept_curve = read_contrast(kept / "first" / CONTRAST)
