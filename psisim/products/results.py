@@ -36,12 +36,16 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from astropy.table import Table
 
 from psidesign.errors import DesignError
 from psisim.optics import residual_subspaces
+
+if TYPE_CHECKING:
+    from psisim.config import SimulationConfig
 
 #: The paper's statements the results are set beside (quoted from its text, section given).
 #: Section 3.2: "the total estimated wavefront error of 230 nm ... for bright NGS targets at Keck II
@@ -132,7 +136,7 @@ class KeptRun:
     per-second telemetry, contrast curves and figures are files of ``folder``."""
 
     folder: Path
-    config: object  # SimulationConfig
+    config: SimulationConfig
     record: dict
 
 

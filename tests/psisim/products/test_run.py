@@ -311,8 +311,7 @@ def test_the_integrators_leak_is_its_own_run_of_the_same_calibration():
     plain, leaky = _config(), _config(["loop.leak=0.002"])
     assert (plain.leak, leaky.leak) == (0.0, 0.002)
     assert leaky.config_hash != plain.config_hash
-    assert leaky.calibration_key == plain.calibration_key
-    assert "leak" not in plain._hashed(plain.to_dict())  # at 0 runs hash as before it
+    assert leaky.calibration_key == plain.calibration_key  # the same reconstructor
 
 
 def test_the_pyramid_faces_are_simulated_and_keyed():
@@ -343,6 +342,7 @@ def test_the_pyramid_faces_are_simulated_and_keyed():
         "wfs_dark_electrons",
         "wfs_background_photons",
         "petal_gain",
+        "leak",
         "valid_actuator_fraction",
         "dm_tip_tilt_filtered",
         "basis",
