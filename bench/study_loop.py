@@ -73,7 +73,12 @@ def spider_actuators(config, parts) -> np.ndarray:
 
     pitch = config.diameter / config.actuators_across
     near = pupils.spider_shadows(config, parts.grid, parts.aperture, pitch)
-    return np.flatnonzero(near[np.asarray(parts.mirror.matrix.tocsc().argmax(axis=0)).ravel()])
+    return np.flatnonzero(near[_influence_peaks(parts)])
+
+
+def _influence_peaks(parts) -> np.ndarray:
+    """The pupil-grid pixel where each actuator's influence function peaks."""
+    return np.asarray(parts.mirror.matrix.tocsc().argmax(axis=0)).ravel()
 
 
 def edge_actuators(config, parts, least_lit: float = 0.05) -> np.ndarray:
@@ -85,6 +90,6 @@ def edge_actuators(config, parts, least_lit: float = 0.05) -> np.ndarray:
 
     pitch = config.diameter / config.actuators_across
     depth = pupils.depth_inside_edge(parts.grid, parts.aperture)
-    peaks = np.asarray(parts.mirror.matrix.tocsc().argmax(axis=0)).ravel()
+    peaks = _influence_peaks(parts)
     lit = illuminated_fraction(parts.mirror.influence, parts.aperture) >= least_lit
     return np.flatnonzero((depth[peaks] < pitch) & lit)

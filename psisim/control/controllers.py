@@ -82,8 +82,7 @@ class Integrator:
 
     def advance(self) -> None:
         """End of the frame: the oldest command in the delay line acts (the rest leaking)."""
-        kept = self.commands if self.leak == 0 else (1 - self.leak) * self.commands
-        self.commands = kept + self.pending.pop(0)
+        self.commands = (1 - self.leak) * self.commands + self.pending.pop(0)
 
     def state(self) -> dict:
         """The commands and the delay line, for checkpoints."""

@@ -25,10 +25,10 @@ from astropy.table import Table
 
 from psidesign.errors import DesignError
 from psidesign.files import write_atomically
-from psisim.config import SimulationConfig, config_from_dict, run_definition
+from psisim.config import SimulationConfig, run_definition
 from psisim.optics.science_detector import ScienceNoise, science_noise
 from psisim.products.contrast import MedianContrast, median_contrast
-from psisim.products.run import RUN_FILE, Run, read_product
+from psisim.products.run import read_product, recorded_run
 
 
 @dataclass(frozen=True)
@@ -96,13 +96,7 @@ def read_run_images(folder, noise: str | None = None) -> RunImages:
     exposures (None: the scenario's own; a run recorded without its definition predates the
     detectors: photon noise only)."""
     folder = Path(folder)
-    record = Run(folder).record  # an unreadable record is refused there
-    if record is None:
-        raise DesignError(f"{folder}: not a run folder (no {RUN_FILE})")
-    try:
-        config = config_from_dict(record["config"])
-    except (ValueError, KeyError, TypeError) as error:
-        raise DesignError(f"{folder / RUN_FILE}: not a psisim run record ({error})") from None
+    record, config = recorded_run(folder)
     if record.get("status") != "complete":
         raise DesignError(
             f"{folder}: the run is {record.get('status', 'of unknown status')}, so it has no "

@@ -237,18 +237,22 @@ def _subspace_table(seconds, over_run: dict, budget) -> dict | None:
     )
 
 
+def _subspace_rms(table) -> dict:
+    """Each subspace column's RMS over the rows of ``table`` [nm]."""
+    from psisim.optics.residual_subspaces import COLUMNS
+
+    return {c: float(np.sqrt(np.mean(np.asarray(table[c], float) ** 2))) for c in COLUMNS}
+
+
 def _run_subspace_table(run_folder, budget) -> dict | None:
     """`_subspace_table` of a run folder, its RMS over the run from every frame."""
-    from psisim.optics.residual_subspaces import COLUMNS
     from psisim.products.results import per_second_telemetry
     from psisim.products.run import read_telemetry
 
     seconds = per_second_telemetry(run_folder)
     if "petal_nm" not in seconds.colnames:
         return None
-    table = read_telemetry(run_folder)
-    over_run = {c: float(np.sqrt(np.mean(np.asarray(table[c], float) ** 2))) for c in COLUMNS}
-    return _subspace_table(seconds, over_run, budget)
+    return _subspace_table(seconds, _subspace_rms(read_telemetry(run_folder)), budget)
 
 
 def _headline(means, budget, curve, science_um) -> dict:
@@ -465,7 +469,6 @@ def kept_report_section(kept, folder: Path, against=None) -> dict:
     tip/tilt spectra, the residual and stroke maps), which its warnings say."""
     from astropy.table import Table
 
-    from psisim.optics.residual_subspaces import COLUMNS
     from psisim.products.results import CONTRAST, TELEMETRY, read_contrast
 
     config, record = kept.config, kept.record
@@ -476,8 +479,7 @@ def kept_report_section(kept, folder: Path, against=None) -> dict:
     tables = []
     if "petal_nm" in seconds.colnames:
         # Each second's RMS, squared and meaned: the run's RMS when its seconds are whole.
-        over_run = {c: float(np.sqrt(np.mean(np.asarray(seconds[c], float) ** 2))) for c in COLUMNS}
-        where = _subspace_table(seconds, over_run, budget)
+        where = _subspace_table(seconds, _subspace_rms(seconds), budget)
         tables += [] if where is None else [where]
     figures = [
         {"caption": caption, "file": name}

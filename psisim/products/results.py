@@ -149,16 +149,12 @@ def is_kept_copy(folder) -> bool:
 
 
 def read_kept_run(folder) -> KeptRun:
-    """The kept copy in ``folder``, its record refused in one line when unreadable."""
-    from psisim.config import config_from_dict
+    """The kept copy in ``folder``, its record refused in one line when unreadable
+    (`psisim.products.run.recorded_run`)."""
+    from psisim.products.run import recorded_run
 
-    folder = Path(folder)
-    try:
-        record = json.loads((folder / RECORD).read_text())
-        config = config_from_dict(record["config"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise DesignError(f"{folder / RECORD}: not a kept psisim run record ({error})") from None
-    return KeptRun(folder, config, record)
+    record, config = recorded_run(folder)
+    return KeptRun(Path(folder), config, record)
 
 
 def read_contrast(path):

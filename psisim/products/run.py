@@ -409,6 +409,19 @@ def read_product(path, what: str, read: Callable[[Path], object]):
             raise DesignError(f"{path}: not a readable {what} ({error})") from None
 
 
+def recorded_run(folder) -> tuple[dict, SimulationConfig]:
+    """A folder's run record (`Run.record`) and the configuration it keeps; a folder without
+    one, or whose record holds no configuration this version reads, is refused in one line."""
+    folder = Path(folder)
+    record = Run(folder).record  # an unreadable record is refused there
+    if record is None:
+        raise DesignError(f"{folder}: not a run folder (no {RUN_FILE})")
+    try:
+        return record, config_from_dict(record["config"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise DesignError(f"{folder / RUN_FILE}: not a psisim run record ({error})") from None
+
+
 def read_telemetry(folder) -> Table:
     """A run's ``telemetry.ecsv``; for a complete run, one row per step of its record, else
     refused (a file cut short can still parse)."""
