@@ -62,6 +62,7 @@ from psidesign.budget import (
     control_loop,
     dm_fitting,
     petal_modes,
+    prediction,
     residual_psd,
     static_aberrations,
     tip_tilt_sensing,
@@ -69,7 +70,7 @@ from psidesign.budget import (
     vibrations,
 )
 from psidesign.definitions.scenario import Scenario
-from psidesign.definitions.system import System
+from psidesign.definitions.system import Predictor, System
 from psidesign.errors import DesignError
 from psidesign.thermal.background import effective_wfs_photons
 
@@ -419,8 +420,16 @@ def compute_budget(
     greenwood = turbulence.greenwood_frequency(r0 * u.m, wind * u.m / u.s).to_value(u.Hz)
     bandwidth = control_loop.rejection_bandwidth(frame_rate, loop.gain, loop.delay_frames)
     noise_gain = control_loop.noise_gain(frame_rate, loop.gain, loop.delay_frames)
-    aliasing = residual_psd.aliasing_psd(grid, model)
-    noise = residual_psd.noise_psd(grid, model)
+    servo = residual_psd.servo_psd(grid, model)
+    integrator_servo_nm = math.sqrt(grid.integrate(servo))
+    predictive = loop.controller == "predictive"
+    if predictive:
+        predictor = _predictor_model(loop)
+        spectra = prediction.spectra(grid, model, predictor)
+        servo, aliasing, noise = spectra.servo_lag, spectra.aliasing, spectra.noise
+    else:
+        aliasing = residual_psd.aliasing_psd(grid, model)
+        noise = residual_psd.noise_psd(grid, model)
     ideal_fitting = _nm(
         turbulence.square_band_residual_variance(r0, model.outer_scale, 1 / (2 * pitch))
     )
@@ -430,8 +439,17 @@ def compute_budget(
         _fitting_term(system, model, r0, ideal_fitting, controlled_share),
         Term(
             "servo-lag",
-            math.sqrt(grid.integrate(residual_psd.servo_psd(grid, model))),
-            f"the turbulence inside the DM's band through the loop's rejection |E(f.v)|^2 "
+            _root_of(grid.integrate(servo)),
+            (
+                "the error of the predictive controller's local linear predictor under frozen "
+                f"flow, learned on the turbulence alone ({predictor.describe()}; "
+                f"psidesign.budget.prediction), {loop.delay_frames} frame(s) ahead at "
+                f"{frame_rate:g} Hz; the integrator at g = {loop.gain:g} would leave "
+                f"{integrator_servo_nm:.1f} nm"
+                if predictive
+                else ""
+            )
+            or f"the turbulence inside the DM's band through the loop's rejection |E(f.v)|^2 "
             f"(frozen flow: temporal frequencies up to v/(2d) = {corrected_band:.1f} Hz; "
             f"integrator, g = {loop.gain:g}, {loop.delay_frames} frame delay, {frame_rate:g} Hz, "
             f"f_3dB = {bandwidth:.1f} Hz); Greenwood's (f_G/f_3dB)^(5/3) with f_G = 0.427 v/r0 "
@@ -440,11 +458,17 @@ def compute_budget(
         ),
         Term(
             "WFS aliasing",
-            math.sqrt(grid.integrate(aliasing)),
+            _root_of(grid.integrate(aliasing)),
             "the pyramid's aliasing of the spectrum beyond the reconstructor's sampling "
             f"d_r = {controlled_pitch:.3f} m into the band it controls, (s(f_k)/s(f))^2 with its "
-            "sensitivity s a slope sensor's below f_s and 1 above, through the loop's noise "
-            f"transfer (von Karman L0 = {model.outer_scale:g} m): the {control.basis} "
+            "sensitivity s a slope sensor's below f_s and 1 above, "
+            + (
+                "read by the predictor: what learning with it adds to the predictor's error "
+                "and what of it the predictor passes into the commands"
+                if predictive
+                else "through the loop's noise transfer"
+            )
+            + f" (von Karman L0 = {model.outer_scale:g} m): the {control.basis} "
             "reconstructor returns one command per "
             + ("actuator" if controlled_share == 1 else f"mode, {controlled_share:g} of the DM's")
             + f", so the pyramid's finer sampling (d_s = D/{wfs.pupil_px} = {wfs_pitch:.3f} m) "
@@ -455,9 +479,16 @@ def compute_budget(
         ),
         Term(
             NOISE_TERM,
-            math.sqrt(grid.integrate(noise)),
-            f"sigma_g^2 d_s^2 / (4 pi^2 min(f, f_s)^2) over the controlled band x noise gain "
-            f"{noise_gain:.3f}, the pyramid's response saturating above f_s = (pi/2) m/D = "
+            _root_of(grid.integrate(noise)),
+            "sigma_g^2 d_s^2 / (4 pi^2 min(f, f_s)^2) over the controlled band "
+            + (
+                "read by the predictor, white in time: what learning with it adds to the "
+                "predictor's error and what of it the predictor passes into the commands "
+                f"(the integrator's noise gain would be {noise_gain:.3f})"
+                if predictive
+                else f"x noise gain {noise_gain:.3f}"
+            )
+            + ", the pyramid's response saturating above f_s = (pi/2) m/D = "
             f"{residual_psd.saturation_frequency(model):.3f} /m; "
             f"sigma_g = pi^2 m / (D sqrt(N_sub)), m = {modulation:g} lambda/D, "
             f"N_sub = {photons_per_subaperture:.4g} photons per sub-aperture and frame "
@@ -537,13 +568,7 @@ def compute_budget(
         for w in wavelengths
     }
 
-    residual = (
-        residual_psd.fitting_psd(grid, model)
-        + residual_psd.servo_psd(grid, model)
-        + aliasing
-        + noise
-        + piston
-    )
+    residual = residual_psd.fitting_psd(grid, model) + servo + aliasing + noise + piston
     petal = _petal_share(telescope, grid, model, residual)
     separations = np.arange(1.0, math.floor(0.75 * dm.actuators_across) + 1)
     science_nm = system.science.wavelength.to_value(u.nm)
@@ -579,6 +604,19 @@ def recorded_budget(definition: dict) -> ErrorBudget:
     return compute_budget(
         system, scenario_for(system, definition.get("scenario"), scenario_overrides)
     )
+
+
+def _predictor_model(loop) -> prediction.LocalPredictorModel:
+    """The budget's model of a ``[loop.predictor]`` (its defaults when absent)."""
+    predictor = loop.predictor or Predictor()
+    return prediction.LocalPredictorModel(
+        predictor.radius, predictor.history, predictor.regularisation, predictor.gain
+    )
+
+
+def _root_of(variance: float) -> float:
+    """The RMS of a variance that a difference of two made (0 for round-off below it)."""
+    return math.sqrt(max(variance, 0.0))
 
 
 def _petal_share(telescope, grid, model, residual) -> Term | None:

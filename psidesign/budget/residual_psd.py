@@ -143,7 +143,8 @@ def controlled(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     return (np.abs(grid.fx) < model.cutoff) & (np.abs(grid.fy) < model.cutoff)
 
 
-def _turbulence_nm2(fx, fy, model: AOModel) -> np.ndarray:
+def turbulence_nm2(fx, fy, model: AOModel) -> np.ndarray:
+    """The von Karman spectrum of the turbulence's wavefront at (fx, fy) [nm^2 m^2]."""
     psd = turbulence.phase_psd(np.hypot(fx, fy), model.r0, model.outer_scale)
     return psd * _NM_PER_RAD_500**2
 
@@ -158,7 +159,7 @@ def fitting_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     in_mirror_band = (np.abs(grid.fx) < 0.5 / pitch) & (np.abs(grid.fy) < 0.5 / pitch)
     uncontrolled = in_mirror_band & ~controlled(grid, model)
     return np.where(
-        uncontrolled, _turbulence_nm2(grid.fx, grid.fy, model), left * _NM_PER_RAD_500**2
+        uncontrolled, turbulence_nm2(grid.fx, grid.fy, model), left * _NM_PER_RAD_500**2
     )
 
 
@@ -174,7 +175,7 @@ def servo_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     """The turbulence inside the band left by the loop: W(f) |E(f . v)|^2."""
     left = _layer_average(control_loop.rejection, grid.fx, grid.fy, model)
     inside = controlled(grid, model)
-    return np.where(inside, _turbulence_nm2(grid.fx, grid.fy, model) * left, 0.0)
+    return np.where(inside, turbulence_nm2(grid.fx, grid.fy, model) * left, 0.0)
 
 
 def pyramid_sensitivity(frequency: np.ndarray, model: AOModel) -> np.ndarray:
@@ -184,17 +185,17 @@ def pyramid_sensitivity(frequency: np.ndarray, model: AOModel) -> np.ndarray:
     return np.minimum(np.asarray(frequency, float) / saturation_frequency(model), 1.0)
 
 
-def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndarray:
-    """A spectrum (a function of fx, fy [nm^2 m^2]) beyond the reconstructor's sampling d_r,
-    aliased into the band by the pyramid: sum over k != 0 of (s(f_k) / s(f))^2
-    sinc^2(d_r f_kx) sinc^2(d_r f_ky) spectrum(f_k) temporal(f_k), with f_k = f + k / d_r, s the
-    pyramid's sensitivity (`pyramid_sensitivity`: what it measures of f_k is read as f) and the
-    loop's transfer ``temporal``; below 1 / D (piston and tilt) nothing is reconstructed."""
+def aliasing_orders(grid: FrequencyGrid, model: AOModel, spectrum):
+    """Each aliasing order k != 0 of a spectrum (a function of fx, fy [nm^2 m^2]) beyond the
+    reconstructor's sampling d_r into the band, as the pyramid reads it: yields, for the points
+    of the band (`controlled`, flattened), f_k = f + k / d_r and (s(f_k) / s(f))^2
+    sinc^2(d_r f_kx) sinc^2(d_r f_ky) spectrum(f_k), with s the pyramid's sensitivity
+    (`pyramid_sensitivity`: what it measures of f_k is read as f); below 1 / D (piston and tilt)
+    nothing is reconstructed."""
     inside = controlled(grid, model)
     fx, fy = grid.fx[inside], grid.fy[inside]
     read = pyramid_sensitivity(np.hypot(fx, fy), model)
     reconstructed = np.hypot(fx, fy) >= 1 / model.diameter
-    total = np.zeros_like(fx)
     sampling = model.actuator_pitch
     spacing = 1 / sampling
     orders = _ALIASING_ORDERS
@@ -208,10 +209,24 @@ def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndar
                 measured**2, read**2, where=reconstructed, out=np.zeros_like(read)
             )
             averaging = np.sinc(sampling * kx) ** 2 * np.sinc(sampling * ky) ** 2
-            total += projection * averaging * spectrum(kx, ky) * temporal(kx, ky)
+            yield kx, ky, projection * averaging * spectrum(kx, ky)
+
+
+def in_band(grid: FrequencyGrid, model: AOModel, values: np.ndarray) -> np.ndarray:
+    """A spectrum on the grid from its ``values`` on the band's points (`controlled`,
+    flattened), 0 outside it."""
     result = np.zeros_like(grid.fx)
-    result[inside] = total
+    result[controlled(grid, model)] = values
     return result
+
+
+def _aliased(grid: FrequencyGrid, model: AOModel, spectrum, temporal) -> np.ndarray:
+    """The `aliasing_orders` of a spectrum summed, each through the loop's transfer
+    ``temporal`` (a function of f_kx, f_ky)."""
+    total = sum(
+        weight * temporal(kx, ky) for kx, ky, weight in aliasing_orders(grid, model, spectrum)
+    )
+    return in_band(grid, model, total)
 
 
 _ALIASING_ORDERS = 3
@@ -223,7 +238,7 @@ def aliasing_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
     return _aliased(
         grid,
         model,
-        lambda kx, ky: _turbulence_nm2(kx, ky, model),
+        lambda kx, ky: turbulence_nm2(kx, ky, model),
         lambda kx, ky: _layer_average(control_loop.noise_transfer, kx, ky, model),
     )
 
@@ -233,11 +248,11 @@ def saturation_frequency(model: AOModel) -> float:
     return np.pi / 2 * model.modulation_radius_lambda_d / model.diameter
 
 
-def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
-    """Photon noise of the pyramid's measurements reconstructed into the band, after the loop:
-    the slope regime's sigma_g^2 d_s^2 / (4 pi^2 f^2) below `saturation_frequency`, constant
-    above it (the response saturates: a slope sensor's model there would be optimistic)."""
-    gain = control_loop.noise_gain(model.frame_rate, model.gain, model.delay_frames)
+def measurement_noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
+    """Photon noise of one frame's pyramid measurements reconstructed into the band, before the
+    loop: the slope regime's sigma_g^2 d_s^2 / (4 pi^2 f^2) below `saturation_frequency`,
+    constant above it (the response saturates: a slope sensor's model there would be
+    optimistic); white in time."""
     f2 = np.minimum(grid.radius, saturation_frequency(model)) ** 2
     keep = controlled(grid, model) & (grid.radius >= 1 / model.diameter)  # no piston, no tilt
     phase = np.divide(
@@ -246,7 +261,13 @@ def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
         where=keep,
         out=np.zeros_like(f2),
     )
-    return phase * gain * (model.wfs_wavelength * 1e9 / (2 * np.pi)) ** 2
+    return phase * (model.wfs_wavelength * 1e9 / (2 * np.pi)) ** 2
+
+
+def noise_psd(grid: FrequencyGrid, model: AOModel) -> np.ndarray:
+    """`measurement_noise_psd` after the integrator: times its noise gain."""
+    gain = control_loop.noise_gain(model.frame_rate, model.gain, model.delay_frames)
+    return measurement_noise_psd(grid, model) * gain
 
 
 def _piston_spectrum(fx, fy, model: AOModel) -> np.ndarray:

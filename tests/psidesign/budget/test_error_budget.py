@@ -140,6 +140,29 @@ def test_servo_lag_grows_as_the_wind_while_the_band_is_slow_for_the_loop():
     assert values[0] / faster["servo-lag"] == pytest.approx(2, rel=0.02)
 
 
+SMALL_KECK_IN_WIND = [
+    "dm.actuators_across=16",
+    "wfs.pupil_px=32",
+    "scenario.atmosphere.wind_speed=30 m/s",
+    "loop.controller=predictive",
+]
+
+
+def test_a_predictors_servo_lag_falls_with_its_history_far_below_the_integrators():
+    """Under frozen flow a longer history predicts better (`psidesign.budget.prediction`);
+    measured for Keck II at 16 actuators in a 30 m/s wind: 64.0 nm for the integrator, 2.8 nm
+    for the predictor of 8 frames."""
+    integrator = _terms(_budget("keck2", SMALL_KECK_IN_WIND[:-1]))
+    lags = [
+        _terms(_budget("keck2", [*SMALL_KECK_IN_WIND, f"loop.predictor.history={history}"]))
+        for history in (1, 2, 8)
+    ]
+    servo = [terms["servo-lag"] for terms in lags]
+    assert servo[0] > servo[1] > servo[2]
+    assert servo[2] < integrator["servo-lag"] / 10
+    assert lags[2]["DM fitting"] == integrator["DM fitting"]  # the band the DM holds is the same
+
+
 def test_noise_falls_as_the_square_root_of_the_flux():
     bright, faint = _budget(magnitude=5.0), _budget(magnitude=7.5)  # 10 times fainter
     ratio = _terms(faint)["WFS photon noise"] / _terms(bright)["WFS photon noise"]

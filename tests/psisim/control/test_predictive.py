@@ -133,13 +133,16 @@ def test_predictive_control_removes_most_of_the_integrators_servo_lag(tmp_path):
     residual (AMD EPYC). Over seeds 1, 2, 3 and 2020 the integrator's servo-lag was 56-65 nm
     and the predictor's 1.6-2.1 (27x at the least), the residuals 157-163 and 141-143 nm (14
     nm apart at the least, each spread over 6). Asserted, well inside that: at least 2x less
-    servo-lag and a lower residual."""
+    servo-lag and a lower residual. The budget's model of the predictor
+    (`psidesign.budget.prediction`) says 2.8 nm, 1.3-1.7x the measured over those seeds:
+    asserted within 3x."""
+    from psidesign.budget.error_budget import compute_budget
     from psisim.control.calibration import CalibrationStore
     from psisim.engines import fast
     from psisim.studies.breakdown import breakdown
 
     store = CalibrationStore(tmp_path)
-    terms = {}
+    terms, budgeted = {}, {}
     for controller in ("integrator", "predictive"):
         system = load_system(
             "keck2",
@@ -150,8 +153,14 @@ def test_predictive_control_removes_most_of_the_integrators_servo_lag(tmp_path):
                 "loop.predictor.window=0.6 s",
             ],
         )
-        config = simulation_config(system, scenario_for(system, None, FAST_WIND), duration=1.5)
+        scenario = scenario_for(system, None, FAST_WIND)
+        config = simulation_config(system, scenario, duration=1.5)
         terms[controller] = breakdown(config, store, fast.KIND, config.steps, 800)
+        budgeted[controller] = {
+            term.name: term.wfe_nm for term in compute_budget(system, scenario).terms
+        }
     integrator, predictive = terms["integrator"], terms["predictive"]
     assert predictive["servo_lag_nm"] < integrator["servo_lag_nm"] / 2
     assert predictive["simulated_nm"] < integrator["simulated_nm"]
+    assert 1 / 3 < budgeted["predictive"]["servo-lag"] / predictive["servo_lag_nm"] < 3
+
