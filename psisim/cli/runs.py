@@ -199,7 +199,7 @@ def bench(args: argparse.Namespace) -> int:
     from psisim.control.reconstructor import stream_seconds
     from psisim.engines import fast, reference
     from psisim.progress import peak_memory_gib
-    from psisim.studies.bench import fft_floor, time_steps
+    from psisim.studies.bench import fft_floor, prime_predictors, time_steps
 
     config = request_of(args).config()
     store = CalibrationStore(default_store_path())
@@ -207,6 +207,7 @@ def bench(args: argparse.Namespace) -> int:
     # which costs the same per step.
     calibrated = store.holds(fast.KIND.store_key(config))
     loop = fast.build(config, store, calibrated=calibrated)
+    predictor = prime_predictors(loop)
     fast_step, stages = time_steps(loop, config.steps_per_second, args.steps)
     floor_fft = fft_floor(loop)
     floor_reconstructor = stream_seconds(loop.controllers[0].reconstructor)
@@ -224,8 +225,14 @@ def bench(args: argparse.Namespace) -> int:
         "floor_reconstructor_s": floor_reconstructor,
         "stages_s": stages,
     }
+    if predictor is not None:  # the prediction is in the reconstruct stage
+        result |= predictor
+        result["predictor_fit_per_step_s"] = (
+            predictor["predictor_fit_s"] / predictor["predictor_refresh_frames"]
+        )
     if args.reference:
         stock = reference.build(config, None, calibrated=False)
+        prime_predictors(stock)
         result["reference_step_s"], result["reference_stages_s"] = time_steps(
             stock, config.steps_per_second, max(5, args.steps // 4)
         )
@@ -253,6 +260,8 @@ def _print_bench(config, args, result: dict, backend: str) -> None:
         ("  FFTs", result["floor_fft_s"]),
         ("  reconstructor", result["floor_reconstructor_s"]),
     ]
+    if "predictor_fit_s" in result:
+        rows.append(("predictor fit, shared", result["predictor_fit_per_step_s"]))
     if args.reference:
         rows.append(("reference step", result["reference_step_s"]))
     print(f"{'':<22} {'per step':>13}")

@@ -212,7 +212,9 @@ class PredictiveController:
             self.fits.append((self.frames, math.nan, math.nan, False))
         last = self._scheduled()
         if self.predicting:
-            predicted = self.predictor.predict(np.array(self.telemetry))
+            history = self.predictor.history  # the last frames only: not the whole window
+            recent = np.array([self.telemetry[-back] for back in range(history, 0, -1)])
+            predicted = self.predictor.predict(recent)
             if self.removed is not None:
                 patterns, overlap = self.removed
                 predicted = predicted - patterns @ (overlap @ predicted)
@@ -220,6 +222,16 @@ class PredictiveController:
         else:
             command = last - self.gain * residual
         self.pending.append(command)
+
+    def predict_from_now(self, telemetry: np.ndarray) -> None:
+        """Command predictions from the next frame on, with the predictor as it is and
+        ``telemetry`` (frames, commands) as the loop's past, no refresh due before ``refresh``
+        frames and no divergence stop: what `psisim.studies.bench` times."""
+        self.telemetry = deque(np.asarray(telemetry, float), maxlen=self.window)
+        self.residuals = deque([0.0] * len(self.telemetry), maxlen=self.window)
+        self.frames = self.training + 1
+        self.fitted_residual = math.inf
+        self.predicting = True
 
     def settle_measure(self, measurements: dict) -> None:
         """A frame of `psisim.engines.loop.Loop.settle`: an integrator's step, its telemetry

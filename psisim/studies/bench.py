@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from psisim.control.predictive import PredictiveController
 from psisim.engines.loop import STAGES, StageTimer
 from psisim.products.run import Accumulator
 
@@ -46,6 +47,21 @@ def time_steps(loop, steps_per_second: int, steps: int) -> tuple[float, dict]:
             totals.append(time.perf_counter() - start)
     stages = {name: statistics.median(timer.seconds[name]) for name in (*STAGES, "io")}
     return statistics.median(totals), stages
+
+
+def prime_predictors(loop, seed: int = 0) -> dict | None:
+    """Make a loop's predictive controller (if it has one) predict from its first step, so that
+    `time_steps` times the prediction: its predictor fitted on a window of random telemetry, the
+    fit timed (it runs once a refresh). Returns the fit's seconds and the frames between fits,
+    or None for a loop without one."""
+    controller = next((c for c in loop.controllers if isinstance(c, PredictiveController)), None)
+    if controller is None:
+        return None
+    rng = np.random.default_rng(seed)
+    telemetry = rng.normal(size=(controller.window, len(controller.commands)))
+    fit_seconds, _ = median_seconds(lambda: controller.predictor.fit(telemetry), 1)
+    controller.predict_from_now(telemetry)
+    return {"predictor_fit_s": fit_seconds, "predictor_refresh_frames": controller.refresh}
 
 
 def fft_passes(loop) -> list[tuple[tuple[int, ...], int]]:

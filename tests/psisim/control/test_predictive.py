@@ -164,3 +164,39 @@ def test_predictive_control_removes_most_of_the_integrators_servo_lag(tmp_path):
     assert predictive["simulated_nm"] < integrator["simulated_nm"]
     assert 1 / 3 < budgeted["predictive"]["servo-lag"] / predictive["servo_lag_nm"] < 3
 
+
+def test_bench_times_the_prediction_and_states_the_fit_it_shares_out(run_cli):
+    """`psisim bench` with the predictive controller: its loop predicts from the first timed
+    step (the integrator would cost less), and the fit, once a refresh, is stated a step."""
+    import json
+
+    result = run_cli(
+        "psisim",
+        "bench",
+        "--system",
+        "keck2",
+        *(f"--set={s}" for s in SMALL),
+        "--set=loop.controller=predictive",
+        "--steps",
+        "2",
+        "--format",
+        "json",
+    )
+    assert result.returncode == 0, result.stderr
+    document = json.loads(result.stdout)
+    assert document["predictor_fit_s"] > 0
+    assert document["predictor_refresh_frames"] == 5000  # the default 5 s at 1 kHz
+    assert document["predictor_fit_per_step_s"] == pytest.approx(document["predictor_fit_s"] / 5000)
+
+
+def test_a_primed_controller_predicts_from_its_first_frame():
+    from psisim.engines import fast
+    from psisim.studies.bench import prime_predictors, time_steps
+
+    system = load_system("keck2", [*SMALL, "loop.controller=predictive"])
+    config = simulation_config(system, scenario_for(system, None), duration=0.01)
+    loop = fast.build(config, None, calibrated=False)
+    controller = loop.controllers[0]
+    assert prime_predictors(loop) is not None and controller.predicting
+    time_steps(loop, config.steps_per_second, 3)
+    assert controller.predicting and controller.fits == []  # no refresh, no fallback
