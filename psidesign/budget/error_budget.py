@@ -17,7 +17,9 @@ Terms, each a wavefront error in nm (independent of wavelength, since r0 scales 
   the error grows as v / F. Greenwood's (f_G / f_3dB)^(5/3) (Greenwood 1977, JOSA 67, 390; Hardy
   1998 section 9.5), f_G = 0.427 v / r0, which counts the spatial frequencies beyond the DM's
   cut-off that the fitting term holds, is stated beside it (f_3dB from
-  `psidesign.budget.control_loop`).
+  `psidesign.budget.control_loop`). With ``[loop] controller = "predictive"`` the servo-lag,
+  aliasing and noise terms are those of its local linear predictor, its long-telemetry limit
+  under frozen flow (`psidesign.budget.prediction`).
 - **aliasing** and **photon noise**: the integrals over the controlled band of the Fourier model
   of `psidesign.budget.residual_psd`. Aliasing is the pyramid's (its sensitivity below) of what
   lies beyond the reconstructor's sampling, the DM's pitch for a zonal one. The noise of a
@@ -435,26 +437,29 @@ def compute_budget(
     )
     greenwood_nm = _nm((greenwood / bandwidth) ** (5 / 3))
     corrected_band = model.cutoff * max(math.hypot(vx, vy) for _, vx, vy in layers)
+    if predictive:
+        servo_formula = (
+            "the error of the predictive controller's local linear predictor under frozen "
+            f"flow, learned on the turbulence alone ({predictor.describe()}; "
+            f"psidesign.budget.prediction), {loop.delay_frames} frame(s) ahead at "
+            f"{frame_rate:g} Hz; the integrator at g = {loop.gain:g} would leave "
+            f"{integrator_servo_nm:.1f} nm"
+        )
+    else:
+        servo_formula = (
+            f"the turbulence inside the DM's band through the loop's rejection |E(f.v)|^2 "
+            f"(frozen flow: temporal frequencies up to v/(2d) = {corrected_band:.1f} Hz; "
+            f"integrator, g = {loop.gain:g}, {loop.delay_frames} frame delay, {frame_rate:g} Hz, "
+            f"f_3dB = {bandwidth:.1f} Hz); Greenwood's (f_G/f_3dB)^(5/3) with f_G = 0.427 v/r0 "
+            f"= {greenwood:.1f} Hz would say {greenwood_nm:.1f} nm, counting the frequencies "
+            "beyond the DM's cut-off that the fitting term holds"
+        )
     terms = [
         _fitting_term(system, model, r0, ideal_fitting, controlled_share),
         Term(
             "servo-lag",
             _root_of(grid.integrate(servo)),
-            (
-                "the error of the predictive controller's local linear predictor under frozen "
-                f"flow, learned on the turbulence alone ({predictor.describe()}; "
-                f"psidesign.budget.prediction), {loop.delay_frames} frame(s) ahead at "
-                f"{frame_rate:g} Hz; the integrator at g = {loop.gain:g} would leave "
-                f"{integrator_servo_nm:.1f} nm"
-                if predictive
-                else ""
-            )
-            or f"the turbulence inside the DM's band through the loop's rejection |E(f.v)|^2 "
-            f"(frozen flow: temporal frequencies up to v/(2d) = {corrected_band:.1f} Hz; "
-            f"integrator, g = {loop.gain:g}, {loop.delay_frames} frame delay, {frame_rate:g} Hz, "
-            f"f_3dB = {bandwidth:.1f} Hz); Greenwood's (f_G/f_3dB)^(5/3) with f_G = 0.427 v/r0 "
-            f"= {greenwood:.1f} Hz would say {greenwood_nm:.1f} nm, counting the frequencies "
-            "beyond the DM's cut-off that the fitting term holds",
+            servo_formula,
         ),
         Term(
             "WFS aliasing",
