@@ -123,28 +123,31 @@ class FourierPredictor:
         self._normal = {
             "turbulence": self._normal_equations(self.turbulence),
             "aliasing": self._normal_equations(self.aliased),
-            "noise": (
-                np.kron(
-                    (self.spatial.T @ (self.noise[:, None] * self.spatial.conj())).real,
-                    np.eye(self.history),
-                ),
+            "noise": (  # white in time: no covariance between lags
+                np.kron(self._spatial_covariance(self.noise), np.eye(self.history)),
                 np.zeros(self.size),
             ),
         }
 
+    def _spatial_covariance(self, weights: np.ndarray) -> np.ndarray:
+        """(stencil, stencil) sum over the band's points of w exp(i 2 pi f . (r_j - r_j'))."""
+        return (self.spatial.T @ (weights[:, None] * self.spatial.conj())).real
+
     def _normal_equations(self, components):
         """The regressors' covariance and their covariance with the target, both sums over
         the components of w exp(i omega m) (the moments, m the lags between them)."""
-        history, spatial = self.history, self.spatial
+        history = self.history
         lags = np.arange(-(history - 1), history + self.horizon)
         moments = sum(weight * np.exp(1j * np.outer(lags, omega)) for omega, weight in components)
         at = dict(zip(lags.tolist(), moments, strict=True))
+        # A block depends only on the lags' difference: one for each of the 2h - 1.
+        block = {lag: self._spatial_covariance(at[lag]) for lag in range(-(history - 1), history)}
         stencil = len(self.offsets)
         matrix = np.empty((stencil, history, stencil, history))
         for n in range(history):
             for m in range(history):
-                matrix[:, n, :, m] = (spatial.T @ (at[n - m][:, None] * spatial.conj())).real
-        cross = np.stack([spatial.T @ at[n + self.horizon] for n in range(history)], axis=1)
+                matrix[:, n, :, m] = block[n - m]
+        cross = np.stack([self.spatial.T @ at[n + self.horizon] for n in range(history)], axis=1)
         return matrix.reshape(self.size, self.size), cross.real.ravel()
 
     def learned(self, *disturbances: str) -> np.ndarray:

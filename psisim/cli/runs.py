@@ -232,7 +232,7 @@ def bench(args: argparse.Namespace) -> int:
         )
     if args.reference:
         stock = reference.build(config, None, calibrated=False)
-        prime_predictors(stock)
+        prime_predictors(stock, fit=False)
         result["reference_step_s"], result["reference_stages_s"] = time_steps(
             stock, config.steps_per_second, max(5, args.steps // 4)
         )

@@ -49,19 +49,23 @@ def time_steps(loop, steps_per_second: int, steps: int) -> tuple[float, dict]:
     return statistics.median(totals), stages
 
 
-def prime_predictors(loop, seed: int = 0) -> dict | None:
+def prime_predictors(loop, fit: bool = True, seed: int = 0) -> dict | None:
     """Make a loop's predictive controller (if it has one) predict from its first step, so that
-    `time_steps` times the prediction: its predictor fitted on a window of random telemetry, the
-    fit timed (it runs once a refresh). Returns the fit's seconds and the frames between fits,
-    or None for a loop without one."""
+    `time_steps` times the prediction, from a window of random telemetry; with ``fit``, its
+    predictor fitted on that window first, the fit timed (it runs once a refresh; a prediction
+    costs the same whatever its coefficients, so a second engine need not fit again). Returns
+    the fit's seconds and the frames between fits, or None for a loop without one or no fit."""
     controller = next((c for c in loop.controllers if isinstance(c, PredictiveController)), None)
     if controller is None:
         return None
     rng = np.random.default_rng(seed)
     telemetry = rng.normal(size=(controller.window, len(controller.commands)))
-    fit_seconds, _ = median_seconds(lambda: controller.predictor.fit(telemetry), 1)
+    fitted = None
+    if fit:
+        fit_seconds, _ = median_seconds(lambda: controller.predictor.fit(telemetry), 1)
+        fitted = {"predictor_fit_s": fit_seconds, "predictor_refresh_frames": controller.refresh}
     controller.predict_from_now(telemetry)
-    return {"predictor_fit_s": fit_seconds, "predictor_refresh_frames": controller.refresh}
+    return fitted
 
 
 def fft_passes(loop) -> list[tuple[tuple[int, ...], int]]:

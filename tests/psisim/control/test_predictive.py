@@ -134,8 +134,8 @@ def test_predictive_control_removes_most_of_the_integrators_servo_lag(tmp_path):
     and the predictor's 1.6-2.1 (27x at the least), the residuals 157-163 and 141-143 nm (14
     nm apart at the least, each spread over 6). Asserted, well inside that: at least 2x less
     servo-lag and a lower residual. The budget's model of the predictor
-    (`psidesign.budget.prediction`) says 2.8 nm, 1.3-1.7x the measured over those seeds:
-    asserted within 3x."""
+    (`psidesign.budget.prediction`) says 2.8 nm, 1.3-1.7x the measured over those seeds, and
+    its integrator's 64.0 nm: both asserted within 3x."""
     from psidesign.budget.error_budget import compute_budget
     from psisim.control.calibration import CalibrationStore
     from psisim.engines import fast
@@ -162,7 +162,8 @@ def test_predictive_control_removes_most_of_the_integrators_servo_lag(tmp_path):
     integrator, predictive = terms["integrator"], terms["predictive"]
     assert predictive["servo_lag_nm"] < integrator["servo_lag_nm"] / 2
     assert predictive["simulated_nm"] < integrator["simulated_nm"]
-    assert 1 / 3 < budgeted["predictive"]["servo-lag"] / predictive["servo_lag_nm"] < 3
+    for controller, simulated in terms.items():  # the integrator's: 64.0 nm against 56-65
+        assert 1 / 3 < budgeted[controller]["servo-lag"] / simulated["servo_lag_nm"] < 3
 
 
 def test_bench_times_the_prediction_and_states_the_fit_it_shares_out(run_cli):
